@@ -1,0 +1,128 @@
+"""Quality of the scripted store expert: success, steps to finish, collisions and wall time per preset.
+
+    python benchmarks/expert_quality.py --presets RFIDStoreSmall-v0 RFIDStoreMedium-v0 --episodes 100 --seed 0
+
+Episode ``k`` of a preset resets the env with ``seed + k`` (the expert's noise generator gets the same seed),
+so every figure can be re-measured exactly. Wall times depend on the machine and its load.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import sb3_rirl  # noqa: F401  (registers the store ids)
+from sb3_rirl.experts.store import make_store_expert
+
+DEFAULT_PRESETS = ["RFIDStoreSmall-v0", "RFIDStoreMedium-v0", "RFIDStore-v0", "RFIDStoreDynamic-v0"]
+
+
+def run_episode(env: gym.Env, seed: int, noise: float) -> dict[str, Any]:
+    """One seeded expert episode: steps, success, collisions, tag fraction, wall and expert seconds."""
+    expert = make_store_expert(env, seed=seed, noise=noise)
+    obs, info = env.reset(seed=seed)
+    start = time.perf_counter()
+    expert_time = 0.0
+    steps, done = 0, False
+    while not done:
+        t0 = time.perf_counter()
+        action, _ = expert.predict(obs)
+        expert_time += time.perf_counter() - t0
+        obs, _, terminated, truncated, info = env.step(action)
+        steps += 1
+        done = terminated or truncated
+    return {
+        "seed": seed,
+        "steps": steps,
+        "success": bool(info["is_success"]),
+        "collisions": int(info["collisions"]),
+        "tag_fraction": float(info["tags_read"]) / float(info["tags_total"]),
+        "wall_s": time.perf_counter() - start,
+        "expert_s": expert_time,
+    }
+
+
+def summarise(env_id: str, episodes: list[dict[str, Any]], max_steps: int) -> dict[str, Any]:
+    """Aggregate figures of one preset's episodes."""
+    steps = np.array([e["steps"] for e in episodes])
+    success = np.array([e["success"] for e in episodes])
+    finish = steps[success] if success.any() else np.array([np.nan])
+    total_steps = int(steps.sum())
+    return {
+        "env_id": env_id,
+        "episodes": len(episodes),
+        "max_steps": max_steps,
+        "success_rate": float(success.mean()),
+        "median_steps": float(np.median(finish)),
+        "p95_steps": float(np.percentile(finish, 95)),
+        "max_finish_steps": float(finish.max()),
+        "mean_tag_fraction": float(np.mean([e["tag_fraction"] for e in episodes])),
+        "collisions": int(sum(e["collisions"] for e in episodes)),
+        "collisions_per_1000_steps": 1000.0 * sum(e["collisions"] for e in episodes) / max(total_steps, 1),
+        "steps_total": total_steps,
+        "wall_s": float(sum(e["wall_s"] for e in episodes)),
+        "wall_s_per_episode": float(np.mean([e["wall_s"] for e in episodes])),
+        "expert_us_per_step": 1e6 * sum(e["expert_s"] for e in episodes) / max(total_steps, 1),
+        "proposed_limit_3.5x": int(round(3.5 * float(np.median(finish)) / 50.0) * 50),
+    }
+
+
+def print_table(rows: list[dict[str, Any]]) -> None:
+    """A Markdown table of the summaries."""
+    header = (
+        "| preset | episodes | all tags read | median steps | p95 steps | max steps | collisions / 1k steps "
+        "| wall s / episode | expert us / step |"
+    )
+    print(header)
+    print("|---" * (header.count("|") - 1) + "|")
+    for r in rows:
+        print(
+            f"| {r['env_id']} | {r['episodes']} | {100 * r['success_rate']:.0f}% | {r['median_steps']:.0f} "
+            f"| {r['p95_steps']:.0f} | {r['max_finish_steps']:.0f} | {r['collisions_per_1000_steps']:.2f} "
+            f"| {r['wall_s_per_episode']:.2f} | {r['expert_us_per_step']:.0f} |"
+        )
+
+
+def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--presets", nargs="+", default=DEFAULT_PRESETS, help="registered store ids")
+    parser.add_argument("--episodes", type=int, default=100, help="episodes per preset")
+    parser.add_argument("--seed", type=int, default=0, help="episode k uses seed + k")
+    parser.add_argument("--noise", type=float, default=0.0, help="expert action-noise std")
+    parser.add_argument("--json", default=None, help="also write the summaries and episodes to this file")
+    parser.add_argument("--progress", action="store_true", help="print one line per episode")
+    args = parser.parse_args(argv)
+    if args.episodes < 1:
+        parser.error("--episodes must be >= 1")
+    rows, details = [], {}
+    for env_id in args.presets:
+        env = gym.make(env_id)
+        episodes = []
+        for k in range(args.episodes):
+            episodes.append(run_episode(env, args.seed + k, args.noise))
+            if args.progress:
+                e = episodes[-1]
+                print(
+                    f"{env_id} seed {e['seed']}: steps {e['steps']} success {e['success']} "
+                    f"collisions {e['collisions']} wall {e['wall_s']:.2f}s",
+                    flush=True,
+                )
+        env.close()
+        rows.append(summarise(env_id, episodes, env.spec.max_episode_steps if env.spec else -1))
+        details[env_id] = episodes
+        if args.json:  # rewritten after every preset so a long run leaves partial results
+            with open(args.json, "w") as f:
+                json.dump({"args": vars(args), "summaries": rows, "episodes": details}, f, indent=1)
+    print_table(rows)
+    return rows
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,252 @@
+"""The ``rirl`` command line: demos, train, enjoy, evaluate, render, compare, plot.
+
+``rirl demos|train|enjoy ...`` hand their arguments to ``python -m sb3_rirl.demos`` and rl-zoo3's
+train/enjoy (``rirl train --help`` shows rl-zoo3's flags); the others are defined here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+DELEGATED = {
+    "demos": "record demonstrations (python -m sb3_rirl.demos)",
+    "train": "rl-zoo3 train with our algorithms, envs and YAML files (python -m sb3_rirl.train)",
+    "enjoy": "rl-zoo3 enjoy with our algorithms and envs (python -m sb3_rirl.enjoy)",
+}
+
+
+def _delegate(command: str, argv: list[str]) -> int:
+    if command == "demos":
+        from sb3_rirl import demos_cli
+
+        saved = sys.argv
+        sys.argv = ["rirl demos", *argv]
+        try:
+            result = demos_cli.main(argv)
+        finally:
+            sys.argv = saved
+        return int(result or 0)
+    from sb3_rirl.train import run_zoo
+
+    run_zoo(command, argv, prog=f"rirl {command}")
+    return 0
+
+
+def _modes(args: argparse.Namespace) -> tuple[str, ...]:
+    return {
+        "both": ("stochastic", "deterministic"),
+        "stochastic": ("stochastic",),
+        "deterministic": ("deterministic",),
+    }[args.mode]
+
+
+def _add_mode(parser: argparse.ArgumentParser, default: str) -> None:
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument(
+        "--deterministic", dest="mode", action="store_const", const="deterministic", help="mean actions only"
+    )
+    group.add_argument(
+        "--stochastic", dest="mode", action="store_const", const="stochastic", help="sampled actions only"
+    )
+    group.add_argument("--both", dest="mode", action="store_const", const="both", help="both, labelled")
+    parser.set_defaults(mode=default)
+
+
+def _env_kwargs(parser: argparse.ArgumentParser) -> None:
+    from rl_zoo3.utils import StoreDict
+
+    parser.add_argument(
+        "--env-kwargs", nargs="+", action=StoreDict, default=None, help="env constructor overrides k:v"
+    )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from rl_zoo3.utils import StoreDict
+
+    parser = argparse.ArgumentParser(
+        prog="rirl",
+        description="sb3-rirl experiments. Delegated: "
+        + "; ".join(f"`rirl {k}`: {v}" for k, v in DELEGATED.items()),
+    )
+    sub = parser.add_subparsers(
+        dest="command", required=True, metavar="{demos,train,enjoy,evaluate,render,compare,plot}"
+    )
+    for name, text in DELEGATED.items():
+        sub.add_parser(name, help=text, add_help=False)
+
+    ev = sub.add_parser("evaluate", help="store metrics of a model over test episodes (JSON + CSV)")
+    ev.add_argument("model", help="a saved model .zip, an rl-zoo3 run folder, or 'expert'")
+    ev.add_argument("--env", required=True, help="environment id")
+    ev.add_argument("--algo", default=None, help="algorithm of the model (default: from an rl-zoo3 path)")
+    ev.add_argument("--episodes", type=int, default=200)
+    ev.add_argument("--seed", type=int, default=0, help="episode i uses seed+i (model and expert alike)")
+    ev.add_argument("--n-envs", type=int, default=8, help="environments stepped side by side")
+    ev.add_argument("--no-expert", action="store_true", help="skip the expert reference (no efficiency)")
+    ev.add_argument("--out", default=None, help="folder for episodes.csv and summary.json")
+    ev.add_argument("-P", "--progress", action="store_true")
+    _add_mode(ev, "both")
+    _env_kwargs(ev)
+
+    rd = sub.add_parser("render", help="one episode as a GIF (or MP4)")
+    rd.add_argument("model", help="a saved model .zip, an rl-zoo3 run folder, or 'expert'")
+    rd.add_argument("--env", required=True)
+    rd.add_argument("--algo", default=None)
+    rd.add_argument("--out", default="episode.gif", help=".gif (Pillow) or .mp4 (imageio-ffmpeg)")
+    rd.add_argument("--seed", type=int, default=0)
+    rd.add_argument("--fps", type=int, default=30)
+    rd.add_argument("--max-steps", type=int, default=None)
+    group = rd.add_mutually_exclusive_group()
+    group.add_argument("--deterministic", dest="mode", action="store_const", const="deterministic")
+    group.add_argument("--stochastic", dest="mode", action="store_const", const="stochastic")
+    rd.set_defaults(mode="stochastic")
+    _env_kwargs(rd)
+
+    cp = sub.add_parser("compare", help="train every (algo, seed) from the YAML files, test, draw Figs 6-8")
+    cp.add_argument("--env", required=True)
+    cp.add_argument("--algos", nargs="+", default=["ppo", "gail", "iadrl", "rirl"])
+    cp.add_argument("--seeds", type=int, default=3, help="number of seeds (0..n-1)")
+    cp.add_argument(
+        "--seed-list", type=int, nargs="+", default=None, help="explicit seeds (instead of --seeds)"
+    )
+    cp.add_argument(
+        "--timesteps", type=int, default=None, help="training budget of every run (default: the YAML's)"
+    )
+    cp.add_argument("--out", required=True)
+    cp.add_argument("--jobs", type=int, default=None, help="parallel training processes (default: CPU cores)")
+    cp.add_argument("--eval-episodes", type=int, default=200)
+    cp.add_argument("--eval-seed", type=int, default=10_000)
+    cp.add_argument("--n-eval-envs", type=int, default=8)
+    cp.add_argument(
+        "--conf-dir", default=None, help="folder with <algo>.yml files (default: the packaged ones)"
+    )
+    cp.add_argument(
+        "-params",
+        "--hyperparams",
+        nargs="+",
+        action=StoreDict,
+        default=None,
+        help="overrides for every run, k:v",
+    )
+    cp.add_argument("-tb", "--tensorboard-log", default="", help="TensorBoard log folder")
+    cp.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+    _add_mode(cp, "both")
+
+    pl = sub.add_parser("plot", help="redraw Figs 6-8 and the table from a comparison's CSVs")
+    pl.add_argument("folder")
+    return parser
+
+
+def _load(model: str, env_id: str, algo: str | None):
+    from sb3_rirl import evaluation
+
+    if model == "expert":
+        return None, None
+    return evaluation.load_model(model, env_id, algo)
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    from sb3_rirl import evaluation
+
+    model, normalize = _load(args.model, args.env, args.algo)
+    episodes, summaries = evaluation.evaluate(
+        model,
+        args.env,
+        args.episodes,
+        args.seed,
+        modes=_modes(args),
+        n_envs=args.n_envs,
+        env_kwargs=args.env_kwargs,
+        normalize_obs=normalize,
+        with_expert=not args.no_expert,
+        progress=args.progress,
+    )
+    meta = {
+        "model": args.model,
+        "env_id": args.env,
+        "algo": args.algo,
+        "seed": args.seed,
+        "episodes": args.episodes,
+    }
+    for mode, summary in summaries.items():
+        print(f"[{mode}] " + ", ".join(f"{k}={v:.4g}" for k, v in summary.items()))
+    if args.out:
+        csv_path, json_path = evaluation.write_results(args.out, episodes, summaries, meta)
+        print(f"wrote {csv_path} and {json_path}")
+    else:
+        print(json.dumps(summaries, indent=2))
+    return 0
+
+
+def _render(args: argparse.Namespace) -> int:
+    from sb3_rirl import evaluation
+
+    model, normalize = _load(args.model, args.env, args.algo)
+    frames, metrics = evaluation.record_frames(
+        model, args.env, args.seed, args.mode == "deterministic", args.max_steps, args.env_kwargs, normalize
+    )
+    path = evaluation.save_animation(frames, args.out, args.fps)
+    print(
+        f"wrote {path}: {len(frames)} frames, {metrics.steps} steps, return {metrics.episode_return:.2f}, unscanned {metrics.unscanned_pct:.1f}%"
+    )
+    return 0
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from sb3_rirl import compare
+
+    paths = compare.compare(
+        args.env,
+        args.algos,
+        args.out,
+        seeds=args.seed_list if args.seed_list else args.seeds,
+        timesteps=args.timesteps,
+        jobs=args.jobs,
+        progress=not args.quiet,
+        conf_dir=args.conf_dir,
+        params=args.hyperparams,
+        eval_episodes=args.eval_episodes,
+        eval_seed=args.eval_seed,
+        eval_modes=_modes(args),
+        n_eval_envs=args.n_eval_envs,
+        tensorboard_log=args.tensorboard_log,
+    )
+    print(Path(paths[compare.TABLE]).read_text())
+    for name, path in paths.items():
+        print(f"{name}: {path}")
+    return 0
+
+
+def _plot(args: argparse.Namespace) -> int:
+    from sb3_rirl import compare
+
+    for name, path in compare.plot(args.folder).items():
+        print(f"{name}: {path}")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``rirl`` console script."""
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    import torch
+
+    torch.set_num_threads(int(os.environ.get("RIRL_NUM_THREADS", "1")))
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in DELEGATED:
+        return _delegate(argv[0], argv[1:])
+    args = build_parser().parse_args(argv)
+    try:
+        return {"evaluate": _evaluate, "render": _render, "compare": _compare, "plot": _plot}[args.command](
+            args
+        )
+    except (ValueError, FileNotFoundError) as err:
+        print(f"rirl {args.command}: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

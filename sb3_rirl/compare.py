@@ -1,0 +1,585 @@
+"""``rirl compare`` / ``rirl plot``: train every (algorithm, seed) from the YAML files, test, and draw Figs 6-8.
+
+Layout of ``OUT``::
+
+    OUT/compare.json                 the settings of the comparison
+    OUT/runs/<algo>/seed_<s>/        one run: rl-zoo3 log folder (model, Monitor CSVs, config),
+                                     train_episodes.csv, eval_episodes.csv, summary.json, train.log,
+                                     done.json (written last: a run with it and the same settings is skipped)
+    OUT/training.csv                 algo, train_seed, episode, timesteps, return, length, time (all runs)
+    OUT/evaluation.csv               algo, train_seed, mode, episode, seed (of the test episode), ...
+                                     (expert rows: algo "expert", train_seed -1)
+    OUT/expert_episodes.csv          the expert on the test seeds (computed once, reused on resume)
+    OUT/runs.csv                     algo, train_seed, timesteps, wall_time_s
+    OUT/results.md                   the table
+    OUT/fig6_training_reward.png, fig7_training_steps.png, fig8_unscanned_cdf.png
+
+Every run is built by rl-zoo3's ExperimentManager (ours, see :mod:`sb3_rirl.zoo`) from the algorithm's YAML
+entry with ``n_timesteps`` replaced by the comparison budget and the same ``-params`` overrides for all, so
+a run is exactly ``python -m sb3_rirl.train --algo A --env E --seed S -n N``. The test evaluation uses
+episodes ``eval_seed .. eval_seed + eval_episodes - 1`` for every run and the expert (see
+:mod:`sb3_rirl.evaluation`). ``rirl plot OUT`` redraws the figures and table from the CSVs alone.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import csv
+import json
+import math
+import multiprocessing
+import os
+import shutil
+import time
+from collections import defaultdict
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sb3_rirl import evaluation, zoo
+
+FIGURES = ("fig6_training_reward.png", "fig7_training_steps.png", "fig8_unscanned_cdf.png")
+TABLE = "results.md"
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One training run of a comparison (everything that decides its result)."""
+
+    algo: str
+    seed: int
+    env_id: str
+    timesteps: int
+    conf: str
+    params: dict[str, Any] = field(default_factory=dict)
+    eval_episodes: int = 200
+    eval_seed: int = 10_000
+    eval_modes: tuple[str, ...] = evaluation.MODES
+    n_eval_envs: int = 8
+    tensorboard_log: str = ""
+
+    @property
+    def name(self) -> str:
+        return f"{self.algo}/seed_{self.seed}"
+
+    def fingerprint(self) -> dict[str, Any]:
+        d = asdict(self)
+        d.pop("tensorboard_log")
+        d["params"] = {k: repr(v) for k, v in sorted(self.params.items())}
+        d["eval_modes"] = list(self.eval_modes)
+        return d
+
+
+def run_dir(out: Path, spec: RunSpec) -> Path:
+    return out / "runs" / spec.algo / f"seed_{spec.seed}"
+
+
+def is_done(out: Path, spec: RunSpec) -> bool:
+    """Whether ``spec`` finished earlier with the same settings (its ``done.json`` matches)."""
+    marker = run_dir(out, spec) / "done.json"
+    if not marker.is_file():
+        return False
+    try:
+        return json.loads(marker.read_text()).get("spec") == spec.fingerprint()
+    except json.JSONDecodeError:
+        return False
+
+
+# ------------------------------------------------------------------------------------------------ one run
+def _zoo_args(spec: RunSpec, log_folder: Path) -> argparse.Namespace:
+    """What rl-zoo3 saves as args.yml (the command-line equivalent of the run)."""
+    return argparse.Namespace(
+        algo=spec.algo,
+        env=spec.env_id,
+        seed=spec.seed,
+        n_timesteps=spec.timesteps,
+        conf_file=spec.conf,
+        hyperparams=spec.params or None,
+        log_folder=str(log_folder),
+        env_kwargs=None,
+        eval_env_kwargs=None,
+        tensorboard_log=spec.tensorboard_log,
+    )
+
+
+def read_monitor(folder: Path) -> list[dict[str, float]]:
+    """Training episodes from the Monitor CSVs in ``folder``, in the order they ended (wall time)."""
+    episodes = []
+    for path in sorted(folder.glob("*monitor.csv")):
+        with open(path) as f:
+            f.readline()  # the JSON header line
+            for row in csv.DictReader(f):
+                episodes.append({"return": float(row["r"]), "length": int(row["l"]), "time": float(row["t"])})
+    episodes.sort(key=lambda e: e["time"])
+    total = 0
+    for i, e in enumerate(episodes):
+        total += e["length"]
+        e["episode"], e["timesteps"] = i, total
+    return episodes
+
+
+def train_and_evaluate(spec: RunSpec, out: str | os.PathLike) -> dict[str, Any]:
+    """Train ``spec`` with rl-zoo3's ExperimentManager, test it, write its files; returns its summaries."""
+    import torch
+
+    torch.set_num_threads(1)
+    zoo.register()
+    folder = run_dir(Path(out), spec)
+    if folder.exists():
+        shutil.rmtree(folder)  # an unfinished or outdated run: start again
+    folder.mkdir(parents=True)
+    start = time.time()
+    with open(folder / "train.log", "w") as log, contextlib.redirect_stdout(log):
+        manager = zoo.experiment_manager_class()(
+            _zoo_args(spec, folder / "zoo"),
+            spec.algo,
+            spec.env_id,
+            str(folder / "zoo"),
+            tensorboard_log=spec.tensorboard_log,
+            n_timesteps=spec.timesteps,
+            eval_freq=-1,
+            log_interval=-1,
+            hyperparams=dict(spec.params),
+            seed=spec.seed,
+            verbose=0,
+            config=spec.conf,
+        )
+        results = manager.setup_experiment()
+        assert results is not None
+        model, _ = results
+        manager.learn(model)
+        manager.save_trained_model(model)
+    wall = time.time() - start
+    train_rows = read_monitor(Path(manager.save_path))
+    _write_rows(folder / "train_episodes.csv", train_rows)
+
+    normalize = None
+    vec_normalize = model.get_vec_normalize_env()
+    if vec_normalize is not None:
+        vec_normalize.training = False
+        normalize = vec_normalize.normalize_obs
+    episodes, summaries = evaluation.evaluate(
+        model,
+        spec.env_id,
+        spec.eval_episodes,
+        spec.eval_seed,
+        modes=spec.eval_modes,
+        n_envs=spec.n_eval_envs,
+        normalize_obs=normalize,
+        with_expert=False,
+    )
+    evaluation.write_episodes_csv(folder / "eval_episodes.csv", episodes)
+    info = {
+        "spec": spec.fingerprint(),
+        "wall_time_s": wall,
+        "timesteps": int(model.num_timesteps),
+        "summary": summaries,
+    }
+    (folder / "summary.json").write_text(json.dumps(info, indent=2) + "\n")
+    (folder / "done.json").write_text(
+        json.dumps({"spec": spec.fingerprint(), "wall_time_s": wall}, indent=2) + "\n"
+    )
+    return info
+
+
+def _write_rows(path: Path, rows: Sequence[dict[str, Any]], fields: Sequence[str] | None = None) -> None:
+    fields = list(fields or (rows[0].keys() if rows else []))
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def _read_rows(path: Path) -> list[dict[str, Any]]:
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    for row in rows:
+        for k, v in row.items():
+            if k in ("algo", "mode"):
+                continue
+            if v in ("True", "False"):
+                row[k] = v == "True"
+                continue
+            try:
+                row[k] = float(v)
+            except (TypeError, ValueError):
+                pass
+    return rows
+
+
+# ---------------------------------------------------------------------------------------------- the harness
+def make_specs(
+    env_id: str,
+    algos: Sequence[str],
+    seeds: int | Sequence[int],
+    timesteps: int | None,
+    conf_dir: str | os.PathLike | None = None,
+    params: dict[str, Any] | None = None,
+    eval_episodes: int = 200,
+    eval_seed: int = 10_000,
+    eval_modes: Sequence[str] = evaluation.MODES,
+    n_eval_envs: int = 8,
+    tensorboard_log: str = "",
+) -> list[RunSpec]:
+    """One spec per (algorithm, seed); checks algorithms, env id and YAML before anything trains.
+
+    ``seeds``: a count (seeds 0..n-1) or explicit seeds. ``timesteps=None``: each file's ``n_timesteps``
+    (only fair if they agree, as in our packaged files).
+    """
+    zoo.register_envs()
+    import gymnasium as gym
+
+    if env_id not in gym.registry:
+        raise ValueError(f"unknown environment id {env_id!r} (not in the gymnasium registry)")
+    known = zoo.local_algos()
+    unknown = [a for a in algos if a not in known]
+    if unknown:
+        raise ValueError(f"unknown algorithm(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+    if not algos:
+        raise ValueError("no algorithms to compare")
+    seed_list = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
+    if not seed_list:
+        raise ValueError("no seeds")
+    specs = []
+    for algo in algos:
+        conf = Path(conf_dir) / f"{algo}.yml" if conf_dir is not None else zoo.hyperparams_path(algo)
+        if not conf.is_file():
+            raise ValueError(f"no hyperparameter file for {algo}: {conf}")
+        entry = zoo.load_hyperparams(algo, env_id, conf)  # malformed YAML / missing entry fail here
+        zoo.translate_adversarial(algo, {**entry, **(params or {})})
+        budget = int(timesteps if timesteps is not None else entry["n_timesteps"])
+        for seed in seed_list:
+            specs.append(
+                RunSpec(
+                    algo,
+                    seed,
+                    env_id,
+                    budget,
+                    str(conf),
+                    dict(params or {}),
+                    eval_episodes,
+                    eval_seed,
+                    tuple(eval_modes),
+                    n_eval_envs,
+                    tensorboard_log,
+                )
+            )
+    return specs
+
+
+def run_specs(
+    specs: Sequence[RunSpec], out: str | os.PathLike, jobs: int | None = None, progress: bool = True
+) -> list[RunSpec]:
+    """Train and test every spec not already done (``jobs`` parallel processes); returns those it ran."""
+    out = Path(out)
+    todo = [s for s in specs if not is_done(out, s)]
+    skipped = len(specs) - len(todo)
+    if progress and skipped:
+        print(f"{skipped} finished run(s) skipped (resume)")
+    if not todo:
+        return []
+    jobs = max(1, min(jobs or os.cpu_count() or 1, len(todo)))
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(todo), desc=f"training ({jobs} process{'es' if jobs > 1 else ''})", unit="run")
+
+    def report(spec: RunSpec, info: dict[str, Any]) -> None:
+        if bar is None:
+            return
+        modes = info["summary"]
+        text = ", ".join(f"{m} full-scan {100 * s['full_scan_rate']:.0f}%" for m, s in modes.items())
+        bar.write(f"done {spec.name}: {info['wall_time_s']:.0f} s, {text}")
+        bar.update(1)
+
+    try:
+        if jobs == 1:
+            for spec in todo:
+                report(spec, train_and_evaluate(spec, out))
+        else:
+            context = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+                futures = {pool.submit(train_and_evaluate, spec, str(out)): spec for spec in todo}
+                for future in as_completed(futures):
+                    report(futures[future], future.result())
+    finally:
+        if bar is not None:
+            bar.close()
+    return todo
+
+
+def expert_reference(
+    out: Path, env_id: str, eval_episodes: int, eval_seed: int
+) -> list[evaluation.EpisodeMetrics]:
+    """The expert on the test seeds (cached in ``OUT/expert_episodes.csv``); empty if there is no expert."""
+    from sb3_rirl.experts import get_expert
+
+    path = out / "expert_episodes.csv"
+    if path.is_file():
+        rows = evaluation.read_episodes_csv(path)
+        episodes = [_metrics_from_row(r) for r in rows]
+        if len(episodes) == eval_episodes and (not episodes or episodes[0].seed == eval_seed):
+            return episodes
+    if get_expert(env_id) is None:
+        return []
+    episodes = evaluation.evaluate_expert(env_id, eval_episodes, eval_seed)
+    evaluation.write_episodes_csv(path, episodes)
+    return episodes
+
+
+def _metrics_from_row(row: dict[str, Any]) -> evaluation.EpisodeMetrics:
+    fields = evaluation.EpisodeMetrics.__dataclass_fields__
+    values = {k: row[k] for k in fields}
+    values["episode"], values["seed"], values["steps"] = (
+        int(values["episode"]),
+        int(values["seed"]),
+        int(values["steps"]),
+    )
+    values["finished"] = bool(values["finished"])
+    return evaluation.EpisodeMetrics(**values)
+
+
+def collect(out: str | os.PathLike, specs: Sequence[RunSpec]) -> None:
+    """Merge the runs' files into OUT/training.csv, evaluation.csv and runs.csv (expert rows included)."""
+    out = Path(out)
+    expert = expert_reference(out, specs[0].env_id, specs[0].eval_episodes, specs[0].eval_seed)
+    training, test, runs = [], [], []
+    fields = list(evaluation.EpisodeMetrics.__dataclass_fields__)
+    for spec in specs:
+        folder = run_dir(out, spec)
+        for row in (
+            _read_rows(folder / "train_episodes.csv")
+            if (folder / "train_episodes.csv").stat().st_size
+            else []
+        ):
+            training.append({"algo": spec.algo, "train_seed": spec.seed, **row})
+        episodes = [_metrics_from_row(r) for r in evaluation.read_episodes_csv(folder / "eval_episodes.csv")]
+        if expert:
+            episodes = evaluation.add_expert_reference(episodes, expert)
+        test.extend({"algo": spec.algo, "train_seed": spec.seed, **asdict(e)} for e in episodes)
+        info = json.loads((folder / "summary.json").read_text())
+        runs.append(
+            {
+                "algo": spec.algo,
+                "train_seed": spec.seed,
+                "timesteps": info["timesteps"],
+                "wall_time_s": info["wall_time_s"],
+            }
+        )
+    test.extend({"algo": "expert", "train_seed": -1, **asdict(e)} for e in expert)
+    _write_rows(
+        out / "training.csv",
+        training,
+        ["algo", "train_seed", "episode", "timesteps", "return", "length", "time"],
+    )
+    _write_rows(out / "evaluation.csv", test, ["algo", "train_seed", *fields])
+    _write_rows(out / "runs.csv", runs, ["algo", "train_seed", "timesteps", "wall_time_s"])
+
+
+def compare(
+    env_id: str,
+    algos: Sequence[str],
+    out: str | os.PathLike,
+    seeds: int | Sequence[int] = 3,
+    timesteps: int | None = None,
+    jobs: int | None = None,
+    progress: bool = True,
+    **spec_kwargs: Any,
+) -> dict[str, Path]:
+    """The whole comparison: specs, training (resumable), merged CSVs, figures and table; returns the artefacts."""
+    out = Path(out)
+    specs = make_specs(env_id, algos, seeds, timesteps, **spec_kwargs)
+    out.mkdir(parents=True, exist_ok=True)
+    settings = {
+        "env_id": env_id,
+        "algos": list(algos),
+        "seeds": sorted({s.seed for s in specs}),
+        "runs": [s.fingerprint() for s in specs],
+    }
+    (out / "compare.json").write_text(json.dumps(settings, indent=2) + "\n")
+    run_specs(specs, out, jobs, progress)
+    collect(out, specs)
+    return plot(out)
+
+
+# ------------------------------------------------------------------------------------------ figures, table
+def _title(out: Path) -> str:
+    try:
+        return json.loads((out / "compare.json").read_text())["env_id"]
+    except (OSError, KeyError, json.JSONDecodeError):
+        return out.name
+
+
+def _smooth(values: np.ndarray, window: int) -> np.ndarray:
+    if window <= 1 or values.size < window:
+        return values
+    kernel = np.ones(window) / window
+    return np.convolve(values, kernel, mode="valid")
+
+
+def _training_figure(ax: Any, training: list[dict[str, Any]], key: str, algos: Sequence[str]) -> None:
+    for algo in algos:
+        per_seed = defaultdict(list)
+        for row in training:
+            if row["algo"] == algo:
+                per_seed[row["train_seed"]].append(row[key])
+        if not per_seed:
+            continue
+        n = min(len(v) for v in per_seed.values())
+        if n == 0:
+            continue
+        curves = np.array([v[:n] for v in per_seed.values()], dtype=float)
+        window = max(1, n // 50)
+        curves = np.array([_smooth(c, window) for c in curves])
+        x = np.arange(curves.shape[1]) + window
+        mean = curves.mean(axis=0)
+        (line,) = ax.plot(x, mean, label=f"{algo} ({len(per_seed)} seeds)")
+        if len(curves) > 1:
+            std = curves.std(axis=0)
+            ax.fill_between(x, mean - std, mean + std, color=line.get_color(), alpha=0.2)
+    ax.set_xlabel("training episode")
+    ax.grid(alpha=0.3)
+    ax.legend()
+
+
+def _algos_in(rows: list[dict[str, Any]]) -> list[str]:
+    seen: dict[str, None] = {}
+    for row in rows:
+        seen.setdefault(row["algo"], None)
+    return list(seen)
+
+
+def plot(out: str | os.PathLike) -> dict[str, Path]:
+    """Draw Figs 6-8 and write the table from OUT's CSVs alone; returns ``{name: path}``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out)
+    missing = [n for n in ("training.csv", "evaluation.csv", "runs.csv") if not (out / n).is_file()]
+    if missing:
+        raise FileNotFoundError(
+            f"{out} has no {', '.join(missing)}: run `rirl compare ... --out {out}` first"
+        )
+    training = _read_rows(out / "training.csv")
+    test = _read_rows(out / "evaluation.csv")
+    runs = _read_rows(out / "runs.csv")
+    algos = _algos_in(runs)
+    title = _title(out)
+    paths = {}
+    for name, key, ylabel, heading in (
+        (
+            FIGURES[0],
+            "return",
+            "episode reward (sum over the episode)",
+            "Fig 6: accumulated reward per training episode",
+        ),
+        (FIGURES[1], "length", "steps per episode", "Fig 7: steps per training episode"),
+    ):
+        fig, ax = plt.subplots(figsize=(7, 4.5))
+        _training_figure(ax, training, key, algos)
+        ax.set_ylabel(ylabel)
+        ax.set_title(f"{heading}\n{title} (mean ± std over seeds)")
+        fig.tight_layout()
+        fig.savefig(out / name, dpi=120)
+        plt.close(fig)
+        paths[name] = out / name
+
+    modes = [m for m in evaluation.MODES if any(r["mode"] == m for r in test)] or ["expert"]
+    fig, axes = plt.subplots(1, len(modes), figsize=(6 * len(modes), 4.5), squeeze=False)
+    for ax, mode in zip(axes[0], modes, strict=True):
+        drawn = False
+        for algo in [*algos, "expert"]:
+            values = np.array(
+                [r["unscanned_pct"] for r in test if r["algo"] == algo and r["mode"] in (mode, "expert")],
+                dtype=float,
+            )
+            values = np.sort(values[~np.isnan(values)])
+            if values.size:
+                drawn = True
+                cdf = np.arange(1, values.size + 1) / values.size
+                ax.step(
+                    np.concatenate([[0.0], values]),
+                    np.concatenate([[0.0], cdf]),
+                    where="post",
+                    label=algo,
+                    linestyle="--" if algo == "expert" else "-",
+                )
+        ax.set_xlabel("unscanned tags (%)")
+        ax.set_ylabel("fraction of test episodes")
+        ax.set_xlim(left=0)
+        ax.set_ylim(0, 1.02)
+        ax.set_title(f"{mode} actions")
+        ax.grid(alpha=0.3)
+        if drawn:
+            ax.legend(loc="lower right")
+        else:
+            ax.text(0.5, 0.5, "no tag data for this environment", ha="center", transform=ax.transAxes)
+    fig.suptitle(f"Fig 8: CDF of unscanned-tag percentage over test episodes — {title}")
+    fig.tight_layout()
+    fig.savefig(out / FIGURES[2], dpi=120)
+    plt.close(fig)
+    paths[FIGURES[2]] = out / FIGURES[2]
+    paths[TABLE] = write_table(out, test, runs, title)
+    return paths
+
+
+def _fmt(values: Sequence[float], scale: float = 1.0, digits: int = 1) -> str:
+    arr = np.array(values, dtype=float) * scale
+    arr = arr[~np.isnan(arr)]
+    if arr.size == 0:
+        return "n/a"
+    if arr.size == 1:
+        return f"{arr[0]:.{digits}f}"
+    return f"{arr.mean():.{digits}f} ± {arr.std():.{digits}f}"
+
+
+def write_table(out: Path, test: list[dict[str, Any]], runs: list[dict[str, Any]], title: str) -> Path:
+    """Markdown table per evaluation mode: per-seed summaries, mean ± std over seeds."""
+    lines = [f"# Comparison on {title}", ""]
+    n_eval = len({r["episode"] for r in test})
+    lines.append(
+        f"{n_eval} test episodes per run; values are mean ± std over seeds of each seed's summary "
+        "(steps: episode length, unfinished episodes at the step limit; efficiency = expert_steps / max(steps, expert_steps))."
+    )
+    header = (
+        "| algorithm | seeds | full-scan % | worst unscanned % | median steps | p95 steps | efficiency vs expert "
+        "| collisions / 1k steps | test return | training steps | wall time (s) |"
+    )
+    sep = "|" + "---|" * 11
+    algos = _algos_in(runs)
+    budget = {a: [r["timesteps"] for r in runs if r["algo"] == a] for a in algos}
+    walls = {a: [r["wall_time_s"] for r in runs if r["algo"] == a] for a in algos}
+    modes = [m for m in evaluation.MODES if any(r["mode"] == m for r in test)]
+    for mode in modes:
+        lines += ["", f"## {mode} actions", "", header, sep]
+        for algo in [*algos, "expert"]:
+            rows = [
+                r for r in test if r["algo"] == algo and r["mode"] == (mode if algo != "expert" else "expert")
+            ]
+            if not rows:
+                continue
+            per_seed = defaultdict(list)
+            for r in rows:
+                per_seed[r["train_seed"]].append(_metrics_from_row(r))
+            summaries = [evaluation.summarize(v) for v in per_seed.values()]
+
+            def col(key: str, summaries: list[dict[str, float]] = summaries) -> list[float]:
+                return [s[key] for s in summaries]
+
+            lines.append(
+                f"| {algo} | {len(summaries) if algo != 'expert' else '-'} | {_fmt(col('full_scan_rate'), 100)} "
+                f"| {_fmt(col('worst_unscanned_pct'))} | {_fmt(col('median_steps'), digits=0)} | {_fmt(col('p95_steps'), digits=0)} "
+                f"| {_fmt(col('efficiency_vs_expert'), digits=2)} | {_fmt(col('collisions_per_1000_steps'), digits=2)} "
+                f"| {_fmt(col('mean_return'))} | {_fmt(budget.get(algo, [math.nan]), digits=0)} | {_fmt(walls.get(algo, [math.nan]), digits=0)} |"
+            )
+    path = out / TABLE
+    path.write_text("\n".join(lines) + "\n")
+    return path

@@ -1,0 +1,76 @@
+"""``python -m sb3_rirl.demos``: record demonstrations with an env's registered expert and save them."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+
+import gymnasium as gym
+
+import sb3_rirl  # noqa: F401  (registers the store environments)
+from sb3_rirl.demos import record
+from sb3_rirl.experts import get_expert, registered_experts
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m sb3_rirl.demos",
+        description="Record demonstrations of an env's registered expert, print their summary and save them (.npz).",
+    )
+    parser.add_argument(
+        "--env", required=True, help="gymnasium env id with a registered expert, e.g. RFIDStoreSmall-v0"
+    )
+    parser.add_argument("--episodes", type=int, default=20, help="number of episodes (default 20)")
+    parser.add_argument("--seed", type=int, default=0, help="episode i is reset with seed + i (default 0)")
+    parser.add_argument(
+        "--out", default=None, help="output .npz path (written atomically; omitted: just print the summary)"
+    )
+    parser.add_argument("--noise", type=float, default=0.0, help="action noise of the expert (default 0)")
+    parser.add_argument(
+        "--env-kwargs", default=None, help="JSON dict of gym.make overrides, e.g. '{\"max_steps\": 300}'"
+    )
+    parser.add_argument("--progress", action="store_true", help="show a progress bar")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.env not in gym.registry:
+        parser.error(
+            f"unknown env id {args.env!r}; ids with a registered expert: {', '.join(registered_experts()) or 'none'}"
+        )
+    if get_expert(args.env) is None:
+        parser.error(
+            f"no expert registered for {args.env!r}; ids with a registered expert: {', '.join(registered_experts()) or 'none'}"
+        )
+    if args.episodes < 1:
+        parser.error(f"--episodes must be positive, got {args.episodes}")
+    try:
+        env_kwargs = json.loads(args.env_kwargs) if args.env_kwargs else None
+    except json.JSONDecodeError as exc:
+        parser.error(f"--env-kwargs is not valid JSON: {exc}")
+    if env_kwargs is not None and not isinstance(env_kwargs, dict):
+        parser.error("--env-kwargs must be a JSON object")
+    demos = record(
+        args.env,
+        n_episodes=args.episodes,
+        seed=args.seed,
+        noise=args.noise,
+        progress=args.progress,
+        env_kwargs=env_kwargs,
+    )
+    summary = demos.summary()
+    width = max(map(len, summary))
+    for key, value in summary.items():
+        print(f"{key:>{width}}: {value:.4g}" if isinstance(value, float) else f"{key:>{width}}: {value}")
+    if args.out:
+        demos.save(args.out)
+        print(f"saved {demos.n_episodes} episodes ({len(demos)} steps) to {args.out}")
+    sys.stdout.flush()
+    return 0
+
+
+__all__ = ["build_parser", "main"]

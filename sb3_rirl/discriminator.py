@@ -1,0 +1,245 @@
+"""Discriminators D(o, a) for adversarial imitation: an LSTM one for RIRL and an MLP one for IADRL/GAIL.
+
+Convention (paper eq. 2, Ho & Ermon): the network outputs a **logit** ``l``; ``D = sigmoid(l)`` is the
+probability that a step comes from the **expert**, so D -> 1 on expert data and D -> 0 on policy data.
+
+Both take observations and actions as Stable-Baselines3 stores them and build their input the same way:
+
+- observations go through SB3's :func:`~stable_baselines3.common.preprocessing.preprocess_obs` (images
+  scaled, Discrete / MultiDiscrete one-hot) and are flattened; Dict observations are flattened per key,
+  in the space's key order, and concatenated (like SB3's ``CombinedExtractor`` with flatten extractors);
+- Box actions are clipped to the action space's bounds (the rollout buffer stores the unclipped Gaussian
+  sample), Discrete actions are one-hot, MultiDiscrete actions one-hot per component, MultiBinary as 0/1.
+
+Inputs carry leading batch dimensions: ``(B, ...)`` for single steps and ``(n, L, ...)`` for windows.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.preprocessing import get_action_dim, get_flattened_obs_dim, preprocess_obs
+from stable_baselines3.common.torch_layers import create_mlp
+from stable_baselines3.common.type_aliases import TensorDict
+from torch import nn
+from torch.nn import functional as F
+
+from sb3_rirl.recurrent import process_sequence
+
+__all__ = [
+    "SUPPORTED_ACTION_SPACES",
+    "SUPPORTED_OBSERVATION_SPACES",
+    "Discriminator",
+    "MlpDiscriminator",
+    "RecurrentDiscriminator",
+    "check_discriminator_spaces",
+]
+
+SUPPORTED_OBSERVATION_SPACES = (spaces.Box, spaces.Discrete, spaces.MultiDiscrete, spaces.MultiBinary)
+SUPPORTED_ACTION_SPACES = (spaces.Box, spaces.Discrete, spaces.MultiDiscrete, spaces.MultiBinary)
+
+LSTMState = tuple[th.Tensor, th.Tensor]
+
+
+def check_discriminator_spaces(observation_space: spaces.Space, action_space: spaces.Space) -> None:
+    """Raise ``ValueError`` if a discriminator cannot take these spaces.
+
+    Observations: Box, Discrete, MultiDiscrete, MultiBinary, or a (flat) Dict of those.
+    Actions: Box, Discrete, MultiDiscrete, MultiBinary.
+    """
+    obs_spaces = (
+        observation_space.spaces.items()
+        if isinstance(observation_space, spaces.Dict)
+        else [("", observation_space)]
+    )
+    for key, space in obs_spaces:
+        if not isinstance(space, SUPPORTED_OBSERVATION_SPACES):
+            where = f" (key {key!r} of the Dict observation space)" if key else ""
+            raise ValueError(
+                f"the discriminator does not support {type(space).__name__} observations{where}; supported: "
+                "Box, Discrete, MultiDiscrete, MultiBinary, or a flat Dict of those"
+            )
+    if not isinstance(action_space, SUPPORTED_ACTION_SPACES):
+        raise ValueError(
+            f"the discriminator does not support {type(action_space).__name__} actions; supported: "
+            "Box, Discrete, MultiDiscrete, MultiBinary"
+        )
+
+
+class Discriminator(nn.Module):
+    """Shared input encoding and MLP head; subclasses say how a window of features becomes logits.
+
+    :param observation_space: the env's observation space
+    :param action_space: the env's action space
+    :param net_arch: hidden layer sizes of the head, after the (optional) LSTM
+    :param activation_fn: activation of the head's hidden layers
+    """
+
+    is_recurrent = False
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        net_arch: list[int] | tuple[int, ...] = (128, 128),
+        activation_fn: type[nn.Module] = nn.ReLU,
+    ) -> None:
+        super().__init__()
+        check_discriminator_spaces(observation_space, action_space)
+        self.observation_space = observation_space
+        self.action_space = action_space
+        self.net_arch = list(net_arch)
+        self.activation_fn = activation_fn
+        self.action_dim = get_action_dim(action_space)
+        if isinstance(observation_space, spaces.Dict):
+            obs_dim = sum(get_flattened_obs_dim(s) for s in observation_space.spaces.values())
+        else:
+            obs_dim = get_flattened_obs_dim(observation_space)
+        self.input_dim = int(obs_dim + self._action_feature_dim())
+        if isinstance(action_space, spaces.Box):
+            self.register_buffer(
+                "action_low", th.as_tensor(action_space.low, dtype=th.float32).flatten(), persistent=False
+            )
+            self.register_buffer(
+                "action_high", th.as_tensor(action_space.high, dtype=th.float32).flatten(), persistent=False
+            )
+
+    def _action_feature_dim(self) -> int:
+        space = self.action_space
+        if isinstance(space, spaces.Discrete):
+            return int(space.n)
+        if isinstance(space, spaces.MultiDiscrete):
+            return int(np.sum(space.nvec))
+        return int(get_action_dim(space))
+
+    def _head(self, in_dim: int) -> nn.Sequential:
+        return nn.Sequential(*create_mlp(in_dim, 1, self.net_arch, self.activation_fn))
+
+    # ------------------------------------------------------------------ inputs
+    def observation_features(self, obs: th.Tensor | TensorDict, batch_shape: tuple[int, ...]) -> th.Tensor:
+        """``(*batch_shape, obs_dim)`` float features of observations with leading dims ``batch_shape``."""
+        n = int(np.prod(batch_shape))
+        if isinstance(self.observation_space, spaces.Dict):
+            assert isinstance(obs, dict), "Dict observation space needs a dict of tensors"
+            parts = []
+            for key, space in self.observation_space.spaces.items():
+                value = obs[key].reshape(n, *obs[key].shape[len(batch_shape) :])
+                parts.append(self._flat(preprocess_obs(value, space, normalize_images=True), n))
+            flat = th.cat(parts, dim=1)
+        else:
+            assert isinstance(obs, th.Tensor)
+            value = obs.reshape(n, *obs.shape[len(batch_shape) :])
+            flat = self._flat(preprocess_obs(value, self.observation_space, normalize_images=True), n)
+        return flat.reshape(*batch_shape, -1)
+
+    @staticmethod
+    def _flat(x: th.Tensor | TensorDict, n: int) -> th.Tensor:
+        assert isinstance(x, th.Tensor)
+        return x.float().reshape(n, -1)
+
+    def action_features(self, actions: th.Tensor, batch_shape: tuple[int, ...]) -> th.Tensor:
+        """``(*batch_shape, act_features)``: Box clipped to bounds, Discrete/MultiDiscrete one-hot."""
+        n = int(np.prod(batch_shape))
+        act = actions.reshape(n, self.action_dim)
+        space = self.action_space
+        if isinstance(space, spaces.Box):
+            out = th.clamp(act.float(), self.action_low, self.action_high)
+        elif isinstance(space, spaces.Discrete):
+            out = F.one_hot(act.long().reshape(n), int(space.n)).float()
+        elif isinstance(space, spaces.MultiDiscrete):
+            idx = act.long()
+            out = th.cat(
+                [F.one_hot(idx[:, i], int(k)).float() for i, k in enumerate(space.nvec.flatten())], dim=1
+            )
+        else:
+            out = act.float()
+        return out.reshape(*batch_shape, -1)
+
+    def features(
+        self, obs: th.Tensor | TensorDict, actions: th.Tensor, batch_shape: tuple[int, ...]
+    ) -> th.Tensor:
+        """Concatenated observation and action features, ``(*batch_shape, input_dim)``."""
+        return th.cat(
+            [self.observation_features(obs, batch_shape), self.action_features(actions, batch_shape)], dim=-1
+        )
+
+    # ------------------------------------------------------------------ to be provided by subclasses
+    def initial_state(self, n_envs: int, device: th.device | str = "cpu") -> LSTMState | None:
+        """The recurrent state of ``n_envs`` fresh episodes (``None`` without memory)."""
+        return None
+
+    def window_logits(self, features: th.Tensor) -> th.Tensor:
+        """Logits ``(n, L)`` of windows of features ``(n, L, input_dim)``, each starting from a zero state."""
+        raise NotImplementedError
+
+    def sequence_logits(
+        self, features: th.Tensor, episode_starts: th.Tensor, state: LSTMState | None
+    ) -> tuple[th.Tensor, LSTMState | None]:
+        """Logits of ``n_seq`` sequences flattened sequence-major, ``(n_seq * T, input_dim)``.
+
+        The state (one per sequence) is reset where ``episode_starts`` is 1, exactly as the recurrent
+        policy's; returns the logits ``(n_seq * T,)`` and the final state.
+        """
+        raise NotImplementedError
+
+
+class MlpDiscriminator(Discriminator):
+    """Feed-forward D(o_t, a_t) for the non-recurrent baselines (IADRL, GAIL)."""
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        net_arch: list[int] | tuple[int, ...] = (128, 128),
+        activation_fn: type[nn.Module] = nn.ReLU,
+    ) -> None:
+        super().__init__(observation_space, action_space, net_arch, activation_fn)
+        self.head = self._head(self.input_dim)
+
+    def window_logits(self, features: th.Tensor) -> th.Tensor:
+        return self.head(features).squeeze(-1)
+
+    def sequence_logits(
+        self, features: th.Tensor, episode_starts: th.Tensor, state: LSTMState | None
+    ) -> tuple[th.Tensor, LSTMState | None]:
+        return self.head(features).squeeze(-1), state
+
+
+class RecurrentDiscriminator(Discriminator):
+    """D(a_t, O_t) of the RIRL paper: an LSTM over observation+action, then an MLP head (eq. 2).
+
+    :param lstm_hidden_size: LSTM units (paper: 128)
+    :param n_lstm_layers: stacked LSTM layers
+    """
+
+    is_recurrent = True
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        net_arch: list[int] | tuple[int, ...] = (128, 128),
+        activation_fn: type[nn.Module] = nn.ReLU,
+        lstm_hidden_size: int = 128,
+        n_lstm_layers: int = 1,
+    ) -> None:
+        super().__init__(observation_space, action_space, net_arch, activation_fn)
+        self.lstm = nn.LSTM(self.input_dim, lstm_hidden_size, num_layers=n_lstm_layers)
+        self.head = self._head(lstm_hidden_size)
+
+    def initial_state(self, n_envs: int, device: th.device | str = "cpu") -> LSTMState:
+        shape = (self.lstm.num_layers, n_envs, self.lstm.hidden_size)
+        return th.zeros(shape, device=device), th.zeros(shape, device=device)
+
+    def window_logits(self, features: th.Tensor) -> th.Tensor:
+        # (n, L, F) -> (L, n, F); zero initial state; masked positions only follow the valid ones (causal)
+        out, _ = self.lstm(features.transpose(0, 1))
+        return self.head(out).squeeze(-1).transpose(0, 1)
+
+    def sequence_logits(
+        self, features: th.Tensor, episode_starts: th.Tensor, state: LSTMState | None
+    ) -> tuple[th.Tensor, LSTMState | None]:
+        assert state is not None, "the recurrent discriminator needs a state (initial_state(n_envs))"
+        out, new_state = process_sequence(features, state, episode_starts, self.lstm)
+        return self.head(out).squeeze(-1), new_state

@@ -1,0 +1,690 @@
+"""The adversarial core shared by RIRL, IADRL and GAIL (the role of imitation's ``adversarial/common.py``).
+
+One training iteration (after the base class has filled the rollout buffer with env rewards)::
+
+    env_r      = the env rewards copied at every on_step (EnvRewardRecorder), before SB3's time-out bootstrap
+    bootstrap  = buffer.rewards - env_r          # gamma * V(s_T) on truncated steps, 0 elsewhere
+    train D    : policy windows from the buffer vs expert windows from the demonstrations
+    r_im       = reward_form(D's logits on the whole buffer)      # D state carried per env across rollouts
+    rewards    = mu * env_r + (1 - mu) * r_im + bootstrap
+    GAE        : recomputed with last values recomputed from the model (RecurrentPPO's are stale)
+
+Reward forms, with ``D = sigmoid(logit)`` the probability that a step is the expert's (D -> 1 on expert data):
+
+- ``"log_d"`` (the paper's, default): ``log D <= 0``, a per-step *penalty*: it favours ending episodes early;
+- ``"neg_log_1m_d"`` (ML-Agents, imitation): ``-log(1 - D) >= 0``, a per-step *bonus*: it favours survival;
+- ``"logit"``: ``log D - log(1 - D)``, with no fixed sign.
+
+Both the reward and the discriminator are regularisable: clipping of ``r_im`` (``imitation_reward_clip``),
+running normalisation of ``r_im`` (``normalize_imitation_reward``: subtract the running mean, divide by the
+running std, then clip), and for D a gradient penalty, one-sided label smoothing, a cap on its updates per
+rollout (``n_updates``) and an optional early stop once it is accurate enough (``max_accuracy``).
+
+The discriminator has its own random streams (a numpy ``Generator`` for its batches, its initial weights
+drawn inside ``torch.random.fork_rng`` from a seed derived from the model's), so it never changes the
+policy's: with ``mu=1`` the policy learns exactly what the base algorithm learns with the same seed.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+import random
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, fields
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
+from stable_baselines3.common.buffers import RolloutBuffer
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback
+from stable_baselines3.common.running_mean_std import RunningMeanStd
+from stable_baselines3.common.type_aliases import MaybeCallback, Schedule
+from stable_baselines3.common.utils import (
+    ConstantSchedule,
+    LinearSchedule,
+    obs_as_tensor,
+    update_learning_rate,
+)
+from stable_baselines3.common.vec_env import VecEnv
+from torch import nn
+from torch.nn import functional as F
+
+from sb3_rirl import experts
+from sb3_rirl.demos import Demonstrations
+from sb3_rirl.discriminator import Discriminator, RecurrentDiscriminator, check_discriminator_spaces
+
+__all__ = [
+    "REWARD_FORMS",
+    "AdversarialMixin",
+    "DiscriminatorConfig",
+    "EnvRewardRecorder",
+    "imitation_reward",
+    "relabel_rewards",
+    "resolve_discriminator_kwargs",
+]
+
+Observations = np.ndarray | dict[str, np.ndarray]
+
+
+def _log_d(logits: np.ndarray) -> np.ndarray:
+    return -np.logaddexp(0.0, -logits)
+
+
+def _neg_log_1m_d(logits: np.ndarray) -> np.ndarray:
+    return np.logaddexp(0.0, logits)
+
+
+def _logit(logits: np.ndarray) -> np.ndarray:
+    return logits.copy()
+
+
+#: reward form -> function of D's logits (numerically stable: log D = -softplus(-l), -log(1-D) = softplus(l)).
+REWARD_FORMS: dict[str, Callable[[np.ndarray], np.ndarray]] = {
+    "log_d": _log_d,
+    "neg_log_1m_d": _neg_log_1m_d,
+    "logit": _logit,
+}
+
+
+# ---------------------------------------------------------------------------------------- configuration
+@dataclass(frozen=True)
+class DiscriminatorConfig:
+    """Discriminator settings (``discriminator_kwargs``); the defaults follow the paper (LSTM 128, 2x128).
+
+    :param net_arch: hidden layers of D's head (after the LSTM for the recurrent D)
+    :param activation_fn: activation of those layers
+    :param lstm_hidden_size: LSTM units (recurrent D only)
+    :param n_lstm_layers: stacked LSTM layers (recurrent D only)
+    :param window_length: steps per training window (recurrent D only; the MLP D trains on single steps)
+    :param learning_rate: Adam learning rate: a float, a schedule of the progress remaining, or ``"lin_<x>"``
+    :param n_updates: gradient steps per rollout (the cap on D's updates); 0 freezes D
+    :param batch_size: windows (recurrent D) or transitions (MLP D) per class per gradient step;
+        ``None``: 16 windows or 512 transitions
+    :param gradient_penalty: weight of a WGAN-GP style penalty ``(|grad_x logit| - 1)^2`` on inputs
+        interpolated between expert and policy samples (0 disables it)
+    :param label_smoothing: one-sided smoothing: expert targets are ``1 - label_smoothing``
+    :param max_accuracy: stop this rollout's D updates once the batch accuracy reaches it (``None``: never)
+    """
+
+    net_arch: tuple[int, ...] = (128, 128)
+    activation_fn: type[nn.Module] = nn.ReLU
+    lstm_hidden_size: int = 128
+    n_lstm_layers: int = 1
+    window_length: int = 32
+    learning_rate: float | str | Schedule = 3e-4
+    n_updates: int = 4
+    batch_size: int | None = None
+    gradient_penalty: float = 0.0
+    label_smoothing: float = 0.0
+    max_accuracy: float | None = None
+
+
+_RECURRENT_ONLY = ("lstm_hidden_size", "n_lstm_layers", "window_length")
+
+
+def _positive_int(name: str, value: Any, minimum: int = 1) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        kind = "a positive" if minimum == 1 else f"an integer >= {minimum},"
+        raise ValueError(f"discriminator_kwargs[{name!r}] must be {kind} integer, got {value!r}")
+    return int(value)
+
+
+def _number(name: str, value: Any, low: float, high: float, *, high_open: bool = False) -> float:
+    ok = isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool)
+    if ok:
+        ok = low <= float(value) < high if high_open else low <= float(value) <= high
+    if not ok:
+        bracket = ")" if high_open else "]"
+        raise ValueError(f"{name} must be a number in [{low}, {high}{bracket}, got {value!r}")
+    return float(value)
+
+
+def _learning_rate_schedule(value: float | str | Schedule) -> Schedule:
+    """A float, a callable of the progress remaining, or rl-zoo3's ``"lin_<x>"`` string."""
+    if isinstance(value, str):
+        if not value.startswith("lin_"):
+            raise ValueError(
+                f"discriminator_kwargs['learning_rate'] string must look like 'lin_3e-4', got {value!r}"
+            )
+        try:
+            start = float(value[len("lin_") :])
+        except ValueError as e:
+            raise ValueError(
+                f"discriminator_kwargs['learning_rate']: cannot read a number in {value!r}"
+            ) from e
+        if start <= 0:
+            raise ValueError(f"discriminator_kwargs['learning_rate'] must be positive, got {value!r}")
+        return LinearSchedule(start, 0.0, 1.0)
+    if callable(value):
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) or value <= 0:
+        raise ValueError(f"discriminator_kwargs['learning_rate'] must be positive, got {value!r}")
+    return ConstantSchedule(float(value))
+
+
+def resolve_discriminator_kwargs(kwargs: dict[str, Any] | None, recurrent: bool) -> DiscriminatorConfig:
+    """Validate ``discriminator_kwargs`` (unknown keys, types, ranges) and fill in the defaults."""
+    if kwargs is None:
+        kwargs = {}
+    if not isinstance(kwargs, dict):
+        raise TypeError(f"discriminator_kwargs must be a dict or None, got {type(kwargs).__name__}")
+    known = [f.name for f in fields(DiscriminatorConfig) if recurrent or f.name not in _RECURRENT_ONLY]
+    unknown = sorted(set(kwargs) - set(known))
+    if unknown:
+        which = "recurrent" if recurrent else "MLP"
+        raise ValueError(
+            f"unknown discriminator_kwargs key(s) {unknown} for the {which} discriminator; known: {sorted(known)}"
+        )
+    cfg = DiscriminatorConfig(**kwargs)
+    net_arch = cfg.net_arch
+    if isinstance(net_arch, (int, str)) or not all(
+        isinstance(u, (int, np.integer)) and not isinstance(u, bool) and u > 0 for u in net_arch
+    ):
+        raise ValueError(
+            f"discriminator_kwargs['net_arch'] must be a list of positive integers, got {net_arch!r}"
+        )
+    if not (isinstance(cfg.activation_fn, type) and issubclass(cfg.activation_fn, nn.Module)):
+        raise ValueError(
+            f"discriminator_kwargs['activation_fn'] must be an nn.Module class, got {cfg.activation_fn!r}"
+        )
+    _positive_int("lstm_hidden_size", cfg.lstm_hidden_size)
+    _positive_int("n_lstm_layers", cfg.n_lstm_layers)
+    _positive_int("window_length", cfg.window_length)
+    _positive_int("n_updates", cfg.n_updates, minimum=0)
+    batch_size = cfg.batch_size if cfg.batch_size is not None else (16 if recurrent else 512)
+    _positive_int("batch_size", batch_size)
+    _learning_rate_schedule(cfg.learning_rate)
+    _number("discriminator_kwargs['gradient_penalty']", cfg.gradient_penalty, 0.0, float("inf"))
+    _number("discriminator_kwargs['label_smoothing']", cfg.label_smoothing, 0.0, 0.5, high_open=True)
+    if cfg.max_accuracy is not None:
+        _number("discriminator_kwargs['max_accuracy']", cfg.max_accuracy, 0.5, 1.0)
+    return DiscriminatorConfig(
+        **{
+            **{f.name: getattr(cfg, f.name) for f in fields(cfg)},
+            "net_arch": tuple(int(u) for u in net_arch),
+            "batch_size": batch_size,
+        }
+    )
+
+
+# ---------------------------------------------------------------------------------------- reward maths
+def imitation_reward(
+    logits: np.ndarray,
+    reward_form: str,
+    clip: float | None = None,
+    running_stats: RunningMeanStd | None = None,
+) -> np.ndarray:
+    """``r_im`` from D's logits: the reward form, then optional running normalisation, then clipping.
+
+    :param running_stats: when given, it is updated with the raw rewards, which are then standardised
+    """
+    reward = REWARD_FORMS[reward_form](np.asarray(logits, dtype=np.float64))
+    if running_stats is not None:
+        running_stats.update(reward.reshape(-1))
+        reward = (reward - running_stats.mean) / np.sqrt(running_stats.var + 1e-8)
+    if clip is not None:
+        reward = np.clip(reward, -clip, clip)
+    return reward.astype(np.float32)
+
+
+def relabel_rewards(rewards: np.ndarray, env_rewards: np.ndarray, imitation: np.ndarray, mu: float) -> None:
+    """In place: ``rewards <- mu * env_r + (1 - mu) * r_im + bootstrap`` with ``bootstrap = rewards - env_r``.
+
+    Written as ``rewards + (1 - mu) * (r_im - env_r)``, the same quantity, so that ``mu = 1`` leaves the
+    buffer bit-for-bit unchanged. The bootstrap is not scaled: the critic already predicts compound returns.
+    """
+    rewards += ((1.0 - mu) * (imitation.astype(np.float64) - env_rewards.astype(np.float64))).astype(
+        rewards.dtype
+    )
+
+
+# ---------------------------------------------------------------------------------------- callback
+class EnvRewardRecorder(BaseCallback):
+    """Copies the env rewards of every step at ``on_step``, i.e. before SB3 adds the time-out bootstrap
+    ``gamma * V(s_T)`` to that same array in place (so ``buffer.rewards - rewards`` is the bootstrap)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.rewards = np.zeros((0, 0), dtype=np.float32)
+        self.n_recorded = 0
+
+    def _on_rollout_start(self) -> None:
+        buffer = self.model.rollout_buffer
+        self.rewards = np.zeros((buffer.buffer_size, buffer.n_envs), dtype=np.float32)
+        self.n_recorded = 0
+
+    def _on_step(self) -> bool:
+        if self.n_recorded < self.rewards.shape[0]:
+            self.rewards[self.n_recorded] = self.locals["rewards"]
+        self.n_recorded += 1
+        return True
+
+
+# ---------------------------------------------------------------------------------------- helpers
+def _map_obs(obs: Observations, fn: Callable[[np.ndarray], np.ndarray]) -> Observations:
+    return {k: fn(v) for k, v in obs.items()} if isinstance(obs, dict) else fn(obs)
+
+
+@contextmanager
+def _global_rng_preserved() -> Iterator[None]:
+    """Leaves Python's, numpy's and torch's (CPU) global random states as they were."""
+    py_state, np_state = random.getstate(), np.random.get_state()
+    try:
+        with th.random.fork_rng(devices=[]):
+            yield
+    finally:
+        random.setstate(py_state)
+        np.random.set_state(np_state)
+
+
+def _masked_mean(x: th.Tensor, mask: th.Tensor) -> th.Tensor:
+    return (x * mask).sum() / mask.sum().clamp(min=1.0)
+
+
+# ---------------------------------------------------------------------------------------- the mixin
+class AdversarialMixin:
+    """Adversarial imitation on top of an on-policy SB3 algorithm: ``class RIRL(AdversarialMixin, RecurrentPPO)``.
+
+    :param demonstrations: a :class:`~sb3_rirl.demos.Demonstrations`, a path to one saved with
+        ``Demonstrations.save``, or ``None`` to record ``n_demo_episodes`` with the env's registered scripted
+        expert at the first ``learn()`` (a separate env built from the training env's spec, seed derived
+        from the model's). Never pickled into the saved zip (a path is kept; ``None`` re-records).
+    :param mu: weight of the env reward, in [0, 1]: ``mu * r_env + (1 - mu) * r_im`` (paper: 0.1)
+    :param reward_form: ``"log_d"`` (paper), ``"neg_log_1m_d"`` (ML-Agents/imitation) or ``"logit"``
+    :param imitation_reward_clip: clip ``r_im`` to ``[-c, c]`` (``None``: no clipping)
+    :param normalize_imitation_reward: standardise ``r_im`` with running statistics (before clipping)
+    :param n_demo_episodes: episodes recorded when ``demonstrations`` is None
+    :param discriminator_kwargs: see :class:`DiscriminatorConfig`
+    """
+
+    #: the discriminator class of this algorithm
+    discriminator_class: ClassVar[type[Discriminator]] = RecurrentDiscriminator
+    #: policy_kwargs used when the user passes none
+    default_policy_kwargs: ClassVar[dict[str, Any]] = {}
+
+    # attributes provided by the SB3 base algorithm
+    rollout_buffer: RolloutBuffer
+    policy: Any
+    env: VecEnv | None
+    device: th.device
+    n_envs: int
+    n_steps: int
+    seed: int | None
+    logger: Any
+    observation_space: gym.spaces.Space
+    action_space: gym.spaces.Space
+    _last_obs: Any
+    _last_episode_starts: np.ndarray
+    _current_progress_remaining: float
+
+    def __init__(
+        self,
+        policy: Any,
+        env: Any,
+        demonstrations: Demonstrations | str | os.PathLike[str] | None = None,
+        mu: float = 0.1,
+        reward_form: str = "log_d",
+        imitation_reward_clip: float | None = 10.0,
+        normalize_imitation_reward: bool = False,
+        n_demo_episodes: int = 50,
+        discriminator_kwargs: dict[str, Any] | None = None,
+        _init_setup_model: bool = True,
+        **kwargs: Any,
+    ) -> None:
+        if demonstrations is not None and not isinstance(demonstrations, (Demonstrations, str, os.PathLike)):
+            raise TypeError(
+                "demonstrations must be a sb3_rirl.demos.Demonstrations, a path to a saved dataset, or None; "
+                f"got {type(demonstrations).__name__}"
+            )
+        self.demonstrations = demonstrations
+        self.mu = mu
+        self.reward_form = reward_form
+        self.imitation_reward_clip = imitation_reward_clip
+        self.normalize_imitation_reward = normalize_imitation_reward
+        self.n_demo_episodes = n_demo_episodes
+        self.discriminator_kwargs = discriminator_kwargs
+        self.disc_seconds_total = 0.0
+        self._disc_rng: np.random.Generator | None = None
+        self._imitation_reward_rms: RunningMeanStd | None = None
+        self._demonstrations: Demonstrations | None = None
+        self._demonstrations_source: Any = None
+        if kwargs.get("policy_kwargs") is None:
+            kwargs["policy_kwargs"] = copy.deepcopy(self.default_policy_kwargs)
+        super().__init__(policy, env, _init_setup_model=False, **kwargs)  # type: ignore[call-arg]
+        if _init_setup_model:
+            self._setup_model()
+
+    # ------------------------------------------------------------------ set-up, validation, seeds
+    def _check_adversarial_arguments(self) -> None:
+        self._disc_config = resolve_discriminator_kwargs(
+            self.discriminator_kwargs, self.discriminator_class.is_recurrent
+        )
+        _number("mu", self.mu, 0.0, 1.0)
+        if self.reward_form not in REWARD_FORMS:
+            raise ValueError(
+                f"unknown reward_form {self.reward_form!r}; choose one of {sorted(REWARD_FORMS)}"
+            )
+        if self.imitation_reward_clip is not None:
+            clip = self.imitation_reward_clip
+            if isinstance(clip, bool) or not isinstance(clip, (int, float, np.floating)) or not clip > 0:
+                raise ValueError(f"imitation_reward_clip must be a positive number or None, got {clip!r}")
+        if not isinstance(self.normalize_imitation_reward, (bool, np.bool_)):
+            raise ValueError(
+                f"normalize_imitation_reward must be a bool, got {self.normalize_imitation_reward!r}"
+            )
+        n_demo = self.n_demo_episodes
+        if isinstance(n_demo, bool) or not isinstance(n_demo, (int, np.integer)) or n_demo < 1:
+            raise ValueError(f"n_demo_episodes must be a positive integer, got {n_demo!r}")
+        if self.discriminator_class.is_recurrent and self._disc_config.window_length > self.n_steps:
+            raise ValueError(
+                f"discriminator_kwargs['window_length'] ({self._disc_config.window_length}) must be <= n_steps "
+                f"({self.n_steps}): policy windows are cut from one rollout"
+            )
+        check_discriminator_spaces(self.observation_space, self.action_space)
+
+    def _derived_seed(self, stream: int) -> int:
+        """A seed for one of the discriminator's random streams, derived from the model's seed."""
+        entropy = None if self.seed is None else [int(self.seed) % 2**32, 0x5B3D15C, stream]
+        return int(np.random.SeedSequence(entropy).generate_state(1)[0])
+
+    def _setup_model(self) -> None:
+        self._check_adversarial_arguments()
+        super()._setup_model()  # type: ignore[misc]
+        cfg = self._disc_config
+        disc_kwargs: dict[str, Any] = {"net_arch": list(cfg.net_arch), "activation_fn": cfg.activation_fn}
+        if self.discriminator_class.is_recurrent:
+            disc_kwargs.update(lstm_hidden_size=cfg.lstm_hidden_size, n_lstm_layers=cfg.n_lstm_layers)
+        self._disc_lr_schedule = _learning_rate_schedule(cfg.learning_rate)
+        # D's initial weights come from their own seed and leave the global torch stream untouched
+        with th.random.fork_rng(devices=[]):
+            th.random.default_generator.manual_seed(self._derived_seed(1))
+            discriminator = self.discriminator_class(self.observation_space, self.action_space, **disc_kwargs)
+        self.discriminator = discriminator.to(self.device)
+        self.discriminator.optimizer = th.optim.Adam(
+            self.discriminator.parameters(), lr=self._disc_lr_schedule(1.0)
+        )
+        self._disc_state = self.discriminator.initial_state(self.n_envs, self.device)
+        if self._disc_rng is None:
+            self._disc_rng = np.random.default_rng(self._derived_seed(2))
+        if self.normalize_imitation_reward and self._imitation_reward_rms is None:
+            self._imitation_reward_rms = RunningMeanStd(shape=())
+        self._env_reward_recorder = EnvRewardRecorder()
+
+    # ------------------------------------------------------------------ demonstrations
+    @property
+    def expert_demonstrations(self) -> Demonstrations | None:
+        """The demonstrations in use (``None`` until the first ``learn()`` resolves them)."""
+        return self._demonstrations
+
+    def _resolve_demonstrations(self) -> Demonstrations:
+        source = self.demonstrations
+        if self._demonstrations is not None and self._demonstrations_source is source:
+            return self._demonstrations
+        if isinstance(source, Demonstrations):
+            demos = source
+        elif isinstance(source, (str, os.PathLike)):
+            demos = Demonstrations.load(source)
+        else:
+            demos = self._record_demonstrations()
+        if self.env is not None:
+            demos.check_compatible(self.env)
+        self._demonstrations, self._demonstrations_source = demos, source
+        return demos
+
+    def _record_demonstrations(self) -> Demonstrations:
+        env_id = None if self.env is None else experts.env_id(self.env)
+        name = type(self).__name__
+        if self.env is None or experts.get_expert(env_id) is None:
+            raise ValueError(
+                f"{name} needs expert demonstrations: env {env_id!r} has no registered scripted expert "
+                f"(registered: {experts.registered_experts()}). Pass demonstrations=<sb3_rirl.demos.Demonstrations "
+                "or the path of one saved with .save()>, e.g. recorded with "
+                "sb3_rirl.demos.record(env_id, expert=<SB3 model or policy>, n_episodes=50, seed=0), or register "
+                "an expert with sb3_rirl.experts.register_expert(env_id, factory)."
+            )
+        from sb3_rirl.demos import record  # the recorder is only needed here
+
+        spec = experts.env_spec(self.env)
+        with _global_rng_preserved():
+            demo_env = gym.make(spec)
+            try:
+                demos = record(demo_env, n_episodes=int(self.n_demo_episodes), seed=self._derived_seed(3))
+            finally:
+                demo_env.close()
+        if self.verbose >= 1:  # type: ignore[attr-defined]
+            print(f"{name}: recorded {demos.n_episodes} expert episodes ({len(demos)} steps) on {env_id}")
+        return demos
+
+    # ------------------------------------------------------------------ SB3 hooks
+    def _setup_learn(
+        self,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        reset_num_timesteps: bool = True,
+        tb_log_name: str = "run",
+        progress_bar: bool = False,
+    ) -> tuple[int, BaseCallback]:
+        self._resolve_demonstrations()
+        return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)  # type: ignore[misc]
+
+    def _init_callback(self, callback: MaybeCallback, progress_bar: bool = False) -> BaseCallback:
+        callbacks = callback if isinstance(callback, list) else ([] if callback is None else [callback])
+        callbacks = [cb if isinstance(cb, BaseCallback) else ConvertCallback(cb) for cb in callbacks]
+        return super()._init_callback(CallbackList([self._env_reward_recorder, *callbacks]), progress_bar)  # type: ignore[misc]
+
+    def collect_rollouts(
+        self, env: VecEnv, callback: BaseCallback, rollout_buffer: RolloutBuffer, n_rollout_steps: int
+    ) -> bool:
+        if not super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps):  # type: ignore[misc]
+            return False
+        self.relabel_rollout(rollout_buffer)
+        return True
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        state_dicts, other = super()._get_torch_save_params()  # type: ignore[misc]
+        return [*state_dicts, "discriminator", "discriminator.optimizer"], other
+
+    def _excluded_save_params(self) -> list[str]:
+        excluded = [
+            *super()._excluded_save_params(),  # type: ignore[misc]
+            "_disc_state",
+            "_env_reward_recorder",
+            "_demonstrations",
+            "_demonstrations_source",
+            "_disc_config",
+            "_disc_lr_schedule",
+        ]
+        if not isinstance(self.demonstrations, (str, os.PathLike)):
+            excluded.append("demonstrations")  # datasets are not pickled: re-recorded or passed again
+        return excluded
+
+    # ------------------------------------------------------------------ the relabelling
+    def relabel_rollout(self, buffer: RolloutBuffer) -> None:
+        """Train D, score the buffer, write the compound rewards and recompute returns and advantages."""
+        recorder = self._env_reward_recorder
+        if recorder.n_recorded != buffer.buffer_size:
+            raise RuntimeError(
+                f"the env-reward recorder saw {recorder.n_recorded} steps for a rollout of {buffer.buffer_size}; "
+                "collect_rollouts must run inside learn() (the recorder callback is added by _init_callback)"
+            )
+        start = time.perf_counter()
+        env_rewards = recorder.rewards
+        stats = self.train_discriminator(buffer)
+        logits = self.score_rollout(buffer)
+        r_im = imitation_reward(
+            logits, self.reward_form, self.imitation_reward_clip, self._imitation_reward_rms
+        )
+        relabel_rewards(buffer.rewards, env_rewards, r_im, self.mu)
+        buffer.compute_returns_and_advantage(last_values=self._last_values(), dones=self._last_episode_starts)
+        elapsed = time.perf_counter() - start
+        self.disc_seconds_total += elapsed
+
+        for key, value in stats.items():
+            self.logger.record(f"disc/{key}", value)
+        self.logger.record("reward/env", float(np.mean(env_rewards)))
+        self.logger.record("reward/imitation", float(np.mean(r_im)))
+        self.logger.record("reward/compound", float(np.mean(self.mu * env_rewards + (1.0 - self.mu) * r_im)))
+        self.logger.record("time/disc_seconds", elapsed)
+
+    def _last_values(self) -> th.Tensor:
+        """V(s_T) of the observation after the rollout, recomputed (RecurrentPPO's locals are stale)."""
+        obs = obs_as_tensor(self._last_obs, self.device)
+        with th.no_grad():
+            if isinstance(self.policy, RecurrentActorCriticPolicy):
+                starts = th.tensor(self._last_episode_starts, dtype=th.float32, device=self.device)
+                return self.policy.predict_values(obs, self._last_lstm_states.vf, starts)  # type: ignore[attr-defined]
+            return self.policy.predict_values(obs)
+
+    def _buffer_actions(self, actions: np.ndarray) -> np.ndarray:
+        """The buffer's actions as the env received them (before D clips Box actions to bounds)."""
+        if isinstance(self.action_space, gym.spaces.Box) and getattr(self.policy, "squash_output", False):
+            if not isinstance(self.policy, RecurrentActorCriticPolicy):  # RecurrentPPO never unscales
+                return self.policy.unscale_action(actions)
+        return actions
+
+    def _expert_observations(self, obs: Observations) -> Observations:
+        """Expert observations in the space of the buffer's: normalised with the current VecNormalize stats."""
+        vec_normalize = self.get_vec_normalize_env()  # type: ignore[attr-defined]
+        if vec_normalize is not None and vec_normalize.norm_obs:
+            return vec_normalize.normalize_obs(obs)
+        return obs
+
+    def _features(self, obs: Observations, actions: np.ndarray, batch_shape: tuple[int, ...]) -> th.Tensor:
+        return self.discriminator.features(
+            obs_as_tensor(obs, self.device), th.as_tensor(actions, device=self.device), batch_shape
+        )
+
+    def _policy_windows(
+        self, buffer: RolloutBuffer, n: int, length: int
+    ) -> tuple[Observations, np.ndarray, np.ndarray]:
+        """``n`` windows of ``length`` steps of one env, cut at episode starts and at the rollout's end.
+
+        Sampled like the expert's (``Demonstrations.windows``): first step uniform over all buffered steps.
+        """
+        rng = self._disc_rng
+        assert rng is not None
+        n_steps, n_envs = buffer.buffer_size, buffer.n_envs
+        flat_start = rng.integers(0, n_steps * n_envs, size=n)
+        t0, env = flat_start // n_envs, flat_start % n_envs
+        steps = t0[:, None] + np.arange(length)[None, :]
+        in_rollout = steps < n_steps
+        steps = np.minimum(steps, n_steps - 1)
+        starts = buffer.episode_starts[steps, env[:, None]].astype(bool)
+        starts[:, 0] = False
+        mask = in_rollout & (np.cumsum(starts, axis=1) == 0)
+        obs = _map_obs(buffer.observations, lambda a: a[steps, env[:, None]])  # type: ignore[arg-type]
+        actions = self._buffer_actions(buffer.actions[steps, env[:, None]])
+        return obs, actions, mask
+
+    def _expert_windows(self, n: int, length: int) -> tuple[Observations, np.ndarray, np.ndarray]:
+        demos = self._demonstrations
+        assert demos is not None and self._disc_rng is not None, "demonstrations are resolved in learn()"
+        obs, actions, mask = demos.windows(n, length, self._disc_rng)
+        return self._expert_observations(obs), actions, mask
+
+    def _gradient_penalty(self, expert: th.Tensor, policy: th.Tensor, mask: th.Tensor) -> th.Tensor:
+        assert self._disc_rng is not None
+        eps = th.as_tensor(
+            self._disc_rng.random((expert.shape[0], 1, 1)), dtype=th.float32, device=self.device
+        )
+        mixed = (eps * expert + (1.0 - eps) * policy).detach().requires_grad_(True)
+        logits = self.discriminator.window_logits(mixed)
+        (grad,) = th.autograd.grad((logits * mask).sum(), mixed, create_graph=True)
+        return _masked_mean((grad.norm(dim=-1) - 1.0) ** 2, mask)
+
+    def _discriminator_loss(
+        self, buffer: RolloutBuffer, n: int, length: int, with_penalty: bool
+    ) -> tuple[th.Tensor, dict[str, float]]:
+        """BCE loss (expert -> 1 - label_smoothing, policy -> 0) on fresh batches, and its statistics."""
+        cfg, disc = self._disc_config, self.discriminator
+        e_obs, e_act, e_mask = self._expert_windows(n, length)
+        p_obs, p_act, p_mask = self._policy_windows(buffer, n, length)
+        expert = self._features(e_obs, e_act, (n, length))
+        policy = self._features(p_obs, p_act, (n, length))
+        em = th.as_tensor(e_mask, dtype=th.float32, device=self.device)
+        pm = th.as_tensor(p_mask, dtype=th.float32, device=self.device)
+        le, lp = disc.window_logits(expert), disc.window_logits(policy)
+        target = th.full_like(le, 1.0 - cfg.label_smoothing)
+        loss_e = _masked_mean(F.binary_cross_entropy_with_logits(le, target, reduction="none"), em)
+        loss_p = _masked_mean(F.binary_cross_entropy_with_logits(lp, th.zeros_like(lp), reduction="none"), pm)
+        loss = 0.5 * (loss_e + loss_p)
+        stats = {
+            "loss": loss.item(),
+            "expert_acc": _masked_mean((le > 0).float(), em).item(),
+            "policy_acc": _masked_mean((lp < 0).float(), pm).item(),
+            "expert_estimate": _masked_mean(th.sigmoid(le), em).item(),
+            "policy_estimate": _masked_mean(th.sigmoid(lp), pm).item(),
+        }
+        if with_penalty:
+            penalty = self._gradient_penalty(expert, policy, em * pm)
+            stats["grad_penalty"] = penalty.item()
+            loss = loss + cfg.gradient_penalty * penalty
+        return loss, stats
+
+    def train_discriminator(self, buffer: RolloutBuffer) -> dict[str, float]:
+        """Up to ``n_updates`` Adam steps on fresh expert/policy batches; returns the mean batch statistics
+        and the number of steps taken (with ``n_updates=0``, the statistics of one batch)."""
+        cfg, disc = self._disc_config, self.discriminator
+        learning_rate = self._disc_lr_schedule(self._current_progress_remaining)
+        update_learning_rate(disc.optimizer, learning_rate)
+        length = cfg.window_length if disc.is_recurrent else 1
+        n = int(cfg.batch_size)  # type: ignore[arg-type]
+        use_penalty = cfg.gradient_penalty > 0 and cfg.n_updates > 0
+        history: list[dict[str, float]] = []
+        n_steps_taken = 0
+        disc.train()
+        # cuDNN LSTMs have no double backward, which the gradient penalty needs
+        with th.backends.cudnn.flags(enabled=not use_penalty), th.set_grad_enabled(cfg.n_updates > 0):
+            for _ in range(max(cfg.n_updates, 1)):
+                loss, stats = self._discriminator_loss(buffer, n, length, use_penalty)
+                history.append(stats)
+                accuracy = 0.5 * (stats["expert_acc"] + stats["policy_acc"])
+                if cfg.n_updates == 0 or (cfg.max_accuracy is not None and accuracy >= cfg.max_accuracy):
+                    break
+                disc.optimizer.zero_grad()
+                loss.backward()
+                disc.optimizer.step()
+                n_steps_taken += 1
+        disc.eval()
+        out = {key: float(np.mean([h[key] for h in history])) for key in history[0]}
+        out["n_updates"] = float(n_steps_taken)
+        out["learning_rate"] = float(learning_rate)
+        return out
+
+    def score_rollout(self, buffer: RolloutBuffer) -> np.ndarray:
+        """D's logits ``(n_steps, n_envs)`` for the whole buffer, carrying D's state per env across rollouts
+        and resetting it at episode starts, exactly as the recurrent policy's."""
+        n_steps, n_envs = buffer.buffer_size, buffer.n_envs
+        obs = _map_obs(buffer.observations, lambda a: a.swapaxes(0, 1))  # type: ignore[arg-type]
+        actions = self._buffer_actions(buffer.actions).swapaxes(0, 1)
+        starts = th.as_tensor(buffer.episode_starts.T.reshape(-1), dtype=th.float32, device=self.device)
+        with th.no_grad():
+            features = self._features(obs, actions, (n_envs, n_steps)).reshape(n_envs * n_steps, -1)
+            logits, self._disc_state = self.discriminator.sequence_logits(features, starts, self._disc_state)
+        return logits.reshape(n_envs, n_steps).T.cpu().numpy()
+
+    def discriminator_logits(
+        self, observations: Observations, actions: np.ndarray, episode_starts: np.ndarray | None = None
+    ) -> np.ndarray:
+        """D's logits for one sequence of steps ``(T, ...)`` from a zero state (resets at ``episode_starts``).
+
+        For inspection and evaluation; observations are taken as given (already normalised, if needed).
+        """
+        n = int(np.asarray(actions).shape[0])
+        starts = (
+            np.zeros(n, dtype=np.float32)
+            if episode_starts is None
+            else np.asarray(episode_starts, np.float32)
+        )
+        with th.no_grad():
+            features = self._features(_map_obs(observations, np.array), np.array(actions), (n,))
+            state = self.discriminator.initial_state(1, self.device)
+            logits, _ = self.discriminator.sequence_logits(
+                features, th.as_tensor(starts, device=self.device), state
+            )
+        return logits.cpu().numpy()

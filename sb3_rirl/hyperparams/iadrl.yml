@@ -1,0 +1,75 @@
+# IADRL (sb3_rirl.iadrl.IADRL): PPO + an MLP GAIL discriminator, reward mu*r_env + (1-mu)*r_im
+# (the paper's memoryless imitation-augmented baseline). Adversarial keys as in rirl.yml; basic settings
+# are those of ppo.yml (fair comparison; checked by tests/test_zoo.py).
+
+RFIDStoreSmall-v0: &store
+  n_envs: 8
+  n_timesteps: !!float 1e6
+  policy: 'MlpPolicy'
+  normalize: false
+  n_steps: 256
+  batch_size: 512
+  n_epochs: 5
+  learning_rate: !!float 3e-4
+  gamma: 0.99
+  gae_lambda: 0.95
+  ent_coef: 0.0
+  clip_range: 0.2
+  policy_kwargs: "dict(net_arch=dict(pi=[256, 256], vf=[256, 256]))"
+  mu: 0.1
+  reward_form: log_d
+  discriminator_kwargs: &disc {net_arch: [128, 128]}
+  demonstrations: {expert: scripted, episodes: 50}
+
+RFIDStoreMedium-v0:
+  <<: *store
+  n_timesteps: !!float 3e6
+
+RFIDStoreDynamic-v0:
+  <<: *store
+  n_timesteps: !!float 3e6
+
+RFIDStore-v0:
+  <<: *store
+  n_timesteps: !!float 1e7
+
+# NoVel ids: ppo.yml's entries plus the adversarial keys; demonstrations from the twin expert
+# (see rirl.yml).
+CartPoleNoVel-v1:
+  normalize: true
+  n_envs: 8
+  n_timesteps: !!float 1e5
+  policy: 'MlpPolicy'
+  n_steps: 32
+  batch_size: 256
+  gae_lambda: 0.8
+  gamma: 0.98
+  n_epochs: 20
+  ent_coef: 0.0
+  learning_rate: lin_0.001
+  clip_range: lin_0.2
+  policy_kwargs: "dict(ortho_init=False, activation_fn=nn.ReLU, net_arch=dict(pi=[64], vf=[64]))"
+  mu: 0.5
+  reward_form: log_d
+  discriminator_kwargs: *disc
+  demonstrations: &novel-demos {expert: scripted, episodes: 20}
+
+PendulumNoVel-v1:
+  normalize: true
+  n_envs: 4
+  n_timesteps: !!float 1e5
+  policy: 'MlpPolicy'
+  n_steps: 1024
+  gae_lambda: 0.95
+  gamma: 0.9
+  n_epochs: 10
+  ent_coef: 0.0
+  learning_rate: !!float 1e-3
+  clip_range: 0.2
+  use_sde: true
+  sde_sample_freq: 4
+  policy_kwargs: "dict(ortho_init=False, activation_fn=nn.ReLU, net_arch=dict(pi=[64], vf=[64]))"
+  mu: 0.5
+  reward_form: log_d
+  discriminator_kwargs: *disc
+  demonstrations: *novel-demos

@@ -1,0 +1,59 @@
+"""RIRL: Recurrent Imitation and Reinforcement Learning (RecurrentPPO + an LSTM GAIL discriminator).
+
+The policy is sb3-contrib's RecurrentPPO with the fast sequence path of :mod:`sb3_rirl.policies`; the
+reward is ``mu * r_env + (1 - mu) * log D(a_t, O_t)`` with D an LSTM discriminator (paper eqs 1-4). All the
+adversarial machinery lives in :class:`~sb3_rirl.gail_recurrent.AdversarialMixin`.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Any, ClassVar, TypeVar
+
+from sb3_contrib import RecurrentPPO
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import MaybeCallback
+
+from sb3_rirl.discriminator import RecurrentDiscriminator
+from sb3_rirl.gail_recurrent import AdversarialMixin
+from sb3_rirl.policies import PAPER_POLICY_KWARGS, POLICY_ALIASES
+
+__all__ = ["RIRL"]
+
+SelfRIRL = TypeVar("SelfRIRL", bound="RIRL")
+
+
+class RIRL(AdversarialMixin, RecurrentPPO):
+    """RecurrentPPO trained on ``mu * r_env + (1 - mu) * r_im`` with a recurrent discriminator.
+
+    :param policy: ``"MlpLstmPolicy"`` / ``"MultiInputLstmPolicy"`` (the fast sb3_rirl classes) or a class
+    :param env: the training env (a VecEnv, a gymnasium Env or a registered id)
+    :param demonstrations: Demonstrations, a path to a saved dataset, or None (record with the env's
+        registered scripted expert at the first ``learn()``)
+    :param mu: weight of the env reward in [0, 1] (paper: 0.1; 1 is RecurrentPPO, 0 is recurrent GAIL)
+    :param reward_form: ``"log_d"`` (paper), ``"neg_log_1m_d"`` or ``"logit"``
+    :param imitation_reward_clip: clip r_im to ``[-c, c]`` (None: off)
+    :param normalize_imitation_reward: standardise r_im with running statistics
+    :param n_demo_episodes: episodes recorded when ``demonstrations`` is None
+    :param discriminator_kwargs: see :class:`~sb3_rirl.gail_recurrent.DiscriminatorConfig` (default: LSTM 128,
+        two 128-unit layers, Adam 3e-4, 4 updates of 16 windows of 32 steps per rollout)
+    :param policy_kwargs: None gives the paper's sizes (LSTM 128, three 512-unit layers for actor and critic)
+    :param kwargs: every other argument of ``sb3_contrib.RecurrentPPO`` (n_steps, batch_size, seed, ...)
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {**RecurrentPPO.policy_aliases, **POLICY_ALIASES}
+    discriminator_class = RecurrentDiscriminator
+    default_policy_kwargs: ClassVar[dict[str, Any]] = copy.deepcopy(PAPER_POLICY_KWARGS)
+
+    def learn(
+        self: SelfRIRL,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 1,
+        tb_log_name: str = "RIRL",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfRIRL:
+        return super().learn(
+            total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar
+        )

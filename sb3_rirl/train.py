@@ -1,0 +1,62 @@
+"""``python -m sb3_rirl.train``: rl-zoo3's own ``train`` with our algorithms and environments registered.
+
+Every rl-zoo3 flag works as usual (``-n``, ``--seed``, ``--eval-freq``, ``-P``, ``-tb``, ``-params``,
+``-optimize``, ...). When no ``-conf`` is given and we ship a file for ``--algo``, it defaults to
+``sb3_rirl/hyperparams/<algo>.yml``::
+
+    python -m sb3_rirl.train --algo rirl --env RFIDStoreSmall-v0 -n 200000 --seed 1
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from sb3_rirl import zoo
+
+CONF_FLAGS = ("-conf", "--conf-file")
+
+
+def with_default_conf(argv: Sequence[str], default_algo: str = "ppo") -> list[str]:
+    """``argv`` plus ``-conf <our yml>`` for its ``--algo`` when it has no ``-conf`` and we ship one."""
+    argv = list(argv)
+    if any(a in CONF_FLAGS or a.startswith("--conf-file=") for a in argv):
+        return argv
+    parser = argparse.ArgumentParser(add_help=False)
+    parser.add_argument("--algo", default=default_algo)
+    known, _ = parser.parse_known_args(argv)
+    try:
+        path = zoo.hyperparams_path(known.algo)
+    except ValueError:
+        return argv  # an rl-zoo3 algorithm we ship nothing for: rl-zoo3's own default file
+    return [*argv, "-conf", str(path)]
+
+
+def run_zoo(entry: str, argv: Sequence[str] | None = None, prog: str | None = None) -> None:
+    """Run ``rl_zoo3.<entry>.<entry>()`` on ``argv`` (default ``sys.argv[1:]``) after :func:`zoo.register`.
+
+    For ``train``, ``-conf`` defaults to our packaged file (:func:`with_default_conf`).
+    """
+    import importlib
+
+    zoo.register()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    module = importlib.import_module(f"rl_zoo3.{entry}")
+    saved = sys.argv
+    if entry == "train":
+        argv = with_default_conf(argv)
+    sys.argv = [prog or f"python -m sb3_rirl.{entry}", *argv]
+    try:
+        getattr(module, entry)()
+    finally:
+        sys.argv = saved
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """Entry point of ``python -m sb3_rirl.train`` and ``rirl train``."""
+    run_zoo("train", argv)
+
+
+if __name__ == "__main__":
+    main()

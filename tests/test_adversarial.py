@@ -1,0 +1,277 @@
+"""The adversarial core (AdversarialMixin) through RIRL and IADRL on CartPoleNoVel: relabelling, GAE,
+scoring, logging, demonstrations handling and validation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch as th
+from adversarial_fixtures import (
+    TINY_MLP_D,
+    TINY_MLP_POLICY,
+    TINY_POLICY,
+    TINY_RECURRENT_D,
+    capture_logger,
+    cartpole_demos,
+    cartpole_env,
+    make_probe,
+)
+from stable_baselines3.common.vec_env import VecNormalize
+
+from sb3_rirl.gail import GAIL
+from sb3_rirl.gail_recurrent import REWARD_FORMS, imitation_reward, relabel_rewards
+from sb3_rirl.iadrl import IADRL
+from sb3_rirl.rirl import RIRL
+
+N_STEPS = 16
+
+
+@pytest.fixture(scope="module")
+def demos():
+    return cartpole_demos()
+
+
+def tiny_rirl(env, demos, cls=RIRL, **kwargs):
+    kwargs.setdefault("discriminator_kwargs", dict(TINY_RECURRENT_D))
+    return cls(
+        "MlpLstmPolicy", env, demonstrations=demos, n_steps=N_STEPS, batch_size=16, n_epochs=1,
+        policy_kwargs=TINY_POLICY, seed=0, **kwargs,
+    )  # fmt: skip
+
+
+def gae(rewards, values, starts, last_values, last_dones, gamma, lam):
+    """Independent float64 GAE (Schulman et al. 2016) over (T, n_envs) arrays."""
+    n_steps = rewards.shape[0]
+    adv = np.zeros_like(rewards, dtype=np.float64)
+    running = np.zeros(rewards.shape[1])
+    for t in reversed(range(n_steps)):
+        nonterminal = 1.0 - (last_dones if t == n_steps - 1 else starts[t + 1])
+        next_value = last_values if t == n_steps - 1 else values[t + 1]
+        delta = rewards[t] + gamma * next_value * nonterminal - values[t]
+        running = delta + gamma * lam * nonterminal * running
+        adv[t] = running
+    return adv, adv + values
+
+
+# ---------------------------------------------------------------------------------------- reward maths
+def test_reward_forms_are_the_documented_functions_of_d():
+    logits = np.array([-30.0, -1.0, 0.0, 2.0, 30.0])
+    d = 1.0 / (1.0 + np.exp(-logits))
+    with np.errstate(divide="ignore"):
+        assert np.allclose(REWARD_FORMS["log_d"](logits), np.log(d), atol=1e-6)
+        assert np.allclose(REWARD_FORMS["neg_log_1m_d"](logits)[:-1], -np.log(1 - d)[:-1], atol=1e-6)
+    assert np.allclose(REWARD_FORMS["logit"](logits)[1:-1], np.log(d[1:-1]) - np.log(1 - d[1:-1]), atol=1e-6)
+    assert np.all(np.isfinite(REWARD_FORMS["log_d"](np.array([-1e4]))))
+
+
+def test_imitation_reward_clips_and_normalises():
+    from stable_baselines3.common.running_mean_std import RunningMeanStd
+
+    logits = np.linspace(-20, 5, 50)
+    clipped = imitation_reward(logits, "log_d", clip=3.0)
+    assert clipped.min() == pytest.approx(-3.0) and clipped.max() <= 0
+    rms = RunningMeanStd(shape=())
+    normed = imitation_reward(logits, "log_d", clip=None, running_stats=rms)
+    assert abs(normed.mean()) < 1e-3 and normed.std() == pytest.approx(1.0, rel=1e-3)
+
+
+def test_relabel_rewards_formula_and_exact_identity_at_mu_one():
+    rng = np.random.default_rng(0)
+    env_r = rng.standard_normal((5, 3)).astype(np.float32)
+    bootstrap = np.zeros_like(env_r)
+    bootstrap[2, 1] = 0.987654321
+    r_im = rng.standard_normal((5, 3)).astype(np.float32)
+    rewards = env_r + bootstrap
+    original = rewards.copy()
+    relabel_rewards(rewards, env_r, r_im, mu=0.3)
+    assert np.allclose(rewards, 0.3 * env_r + 0.7 * r_im + bootstrap, atol=1e-6)
+    same = original.copy()
+    relabel_rewards(same, env_r, r_im, mu=1.0)
+    assert np.array_equal(same, original)
+
+
+# ---------------------------------------------------------------------------------------- relabelling
+def test_bootstrap_preserved_on_truncated_steps_and_gae_recomputed(demos):
+    env = cartpole_env(n_envs=2, max_episode_steps=7)
+    model = tiny_rirl(env, demos, cls=make_probe(RIRL), mu=0.25, reward_form="logit", imitation_reward_clip=None)
+    model.learn(2 * 2 * N_STEPS)
+    for rec in model.records:
+        bootstrap = rec["before"] - rec["env"]
+        assert rec["truncated"].any(), "the time limit must truncate some episodes"
+        assert np.all(bootstrap[~rec["truncated"]] == 0.0)
+        assert np.all(bootstrap[rec["truncated"]] != 0.0)
+        expected = 0.25 * rec["env"] + 0.75 * rec["logits"] + bootstrap
+        assert np.allclose(rec["after"], expected, atol=1e-5)
+        args = (rec["values"], rec["episode_starts"], rec["last_values"], rec["last_dones"], model.gamma, model.gae_lambda)
+        # the recomputed last values are those SB3 used for its own GAE ...
+        adv_before, _ = gae(rec["before"], *args)
+        assert np.allclose(rec["advantages_before"], adv_before, atol=1e-5)
+        # ... and the new advantages/returns are GAE on the new rewards
+        adv, ret = gae(rec["after"], *args)
+        assert np.allclose(rec["advantages"], adv, atol=1e-5)
+        assert np.allclose(rec["returns"], ret, atol=1e-5)
+
+
+@pytest.mark.parametrize("cls", [RIRL, IADRL])
+def test_offline_buffer_scoring_equals_stepping_d_online(demos, cls):
+    env = cartpole_env(n_envs=3, max_episode_steps=9)
+    if cls is RIRL:
+        model = tiny_rirl(env, demos, cls=make_probe(RIRL), discriminator_kwargs=dict(TINY_RECURRENT_D, n_updates=0))
+    else:
+        model = make_probe(IADRL)(
+            "MlpPolicy", env, demonstrations=demos, n_steps=N_STEPS, batch_size=16, n_epochs=1,
+            policy_kwargs=TINY_MLP_POLICY, discriminator_kwargs=dict(TINY_MLP_D, n_updates=0), seed=0,
+        )  # fmt: skip
+    model.learn(2 * 3 * N_STEPS)
+    assert len(model.records) == 2
+    disc = model.discriminator
+    obs = np.concatenate([r["observations"] for r in model.records])
+    actions = np.concatenate([r["actions"] for r in model.records])
+    starts = np.concatenate([r["episode_starts"] for r in model.records])
+    offline = np.concatenate([r["logits"] for r in model.records])
+    assert starts[1:].any(), "episodes must end inside the rollouts"
+    online = []
+    state = disc.initial_state(3)
+    with th.no_grad():
+        for t in range(obs.shape[0]):
+            feats = disc.features(th.as_tensor(obs[t]), th.as_tensor(actions[t]), (3,))
+            if disc.is_recurrent:
+                keep = (1.0 - th.as_tensor(starts[t], dtype=th.float32)).view(1, 3, 1)
+                out, state = disc.lstm(feats[None], (state[0] * keep, state[1] * keep))
+                online.append(disc.head(out[0]).squeeze(-1).numpy())
+            else:
+                online.append(disc.head(feats).squeeze(-1).numpy())
+    assert np.allclose(offline, np.stack(online), atol=1e-5)
+
+
+def test_discriminator_trains_and_logs_every_key(demos):
+    model = tiny_rirl(cartpole_env(), demos, mu=0.0, reward_form="logit")
+    before = [p.detach().clone() for p in model.discriminator.parameters()]
+    writer = capture_logger(model)
+    model.learn(2 * 2 * N_STEPS)
+    assert any(not th.equal(a, b) for a, b in zip(before, model.discriminator.parameters()))
+    keys = {
+        "disc/loss", "disc/expert_acc", "disc/policy_acc", "disc/expert_estimate", "disc/policy_estimate",
+        "reward/env", "reward/imitation", "reward/compound", "time/disc_seconds",
+    }  # fmt: skip
+    last = writer.records[-1]
+    assert keys <= set(last)
+    assert last["disc/n_updates"] == TINY_RECURRENT_D["n_updates"]
+    # rollout/ep_rew_mean stays the true env return: CartPole pays 1 per step, whatever D says
+    assert last["rollout/ep_rew_mean"] == pytest.approx(last["rollout/ep_len_mean"])
+    assert model.disc_seconds_total > 0
+
+
+def test_gradient_penalty_label_smoothing_and_accuracy_cap_run(demos):
+    kwargs = dict(TINY_RECURRENT_D, gradient_penalty=10.0, label_smoothing=0.1, n_updates=3)
+    model = tiny_rirl(cartpole_env(), demos, discriminator_kwargs=kwargs, normalize_imitation_reward=True)
+    writer = capture_logger(model)
+    model.learn(2 * N_STEPS)
+    last = writer.records[-1]
+    assert last["disc/grad_penalty"] > 0 and last["disc/n_updates"] == 3
+    assert model._imitation_reward_rms.count > 1
+
+
+def test_accuracy_cap_stops_discriminator_updates(demos):
+    model = tiny_rirl(cartpole_env(), demos, discriminator_kwargs=dict(TINY_RECURRENT_D, max_accuracy=0.9, n_updates=5))
+    exact_loss = model._discriminator_loss
+
+    def perfect_accuracy(*args):
+        loss, stats = exact_loss(*args)
+        return loss, {**stats, "expert_acc": 1.0, "policy_acc": 0.9}
+
+    model._discriminator_loss = perfect_accuracy
+    params = [p.detach().clone() for p in model.discriminator.parameters()]
+    writer = capture_logger(model)
+    model.learn(N_STEPS * 2)
+    assert writer.records[-1]["disc/n_updates"] == 0
+    assert all(th.equal(a, b) for a, b in zip(params, model.discriminator.parameters()))
+
+
+def test_expert_observations_normalised_with_the_vecnormalize_stats(demos):
+    env = VecNormalize(cartpole_env(), norm_obs=True, norm_reward=False)
+    model = tiny_rirl(env, demos)
+    model.learn(2 * N_STEPS)
+    assert not np.allclose(env.obs_rms.mean, 0.0)
+    state = model._disc_rng.bit_generator.state
+    obs, _, _ = model._expert_windows(5, 4)
+    model._disc_rng.bit_generator.state = state
+    raw, _, _ = demos.windows(5, 4, model._disc_rng)
+    assert np.allclose(obs, env.normalize_obs(raw))
+
+
+# ---------------------------------------------------------------------------------------- demonstrations
+def test_missing_demonstrations_fail_at_learn_with_instructions():
+    model = tiny_rirl(cartpole_env(), None)
+    with pytest.raises(ValueError, match=r"needs expert demonstrations.*demonstrations="):
+        model.learn(N_STEPS)
+
+
+def test_incompatible_demonstrations_fail_before_training(demos):
+    from stable_baselines3.common.env_util import make_vec_env
+
+    env = make_vec_env("MountainCarNoVel-v0", n_envs=2, seed=0)
+    model = tiny_rirl(env, demos)
+    with pytest.raises(ValueError, match="not compatible"):
+        model.learn(N_STEPS)
+    assert model.num_timesteps == 0
+
+
+def test_demonstrations_from_a_path(tmp_path, demos):
+    path = tmp_path / "demos.npz"
+    demos.save(path)
+    model = tiny_rirl(cartpole_env(), str(path))
+    model.learn(N_STEPS * 2)
+    assert model.expert_demonstrations == demos
+
+
+# ---------------------------------------------------------------------------------------- validation
+@pytest.mark.parametrize(
+    ("kwargs", "error", "match"),
+    [
+        ({"mu": 1.5}, ValueError, r"mu must be a number in \[0.0, 1.0\]"),
+        ({"mu": -0.1}, ValueError, "mu must be"),
+        ({"mu": "half"}, ValueError, "mu must be"),
+        ({"reward_form": "log"}, ValueError, "unknown reward_form 'log'"),
+        ({"imitation_reward_clip": 0}, ValueError, "imitation_reward_clip must be a positive"),
+        ({"normalize_imitation_reward": "yes"}, ValueError, "normalize_imitation_reward must be a bool"),
+        ({"n_demo_episodes": 0}, ValueError, "n_demo_episodes must be a positive integer"),
+        ({"demonstrations": 3}, TypeError, "demonstrations must be"),
+        ({"discriminator_kwargs": {"lstm_size": 8}}, ValueError, r"unknown discriminator_kwargs key\(s\) \['lstm_size'\]"),
+        ({"discriminator_kwargs": {"lstm_hidden_size": 0}}, ValueError, "'lstm_hidden_size'\\] must be a positive"),
+        ({"discriminator_kwargs": {"batch_size": -1}}, ValueError, "'batch_size'\\] must be a positive"),
+        ({"discriminator_kwargs": {"n_updates": -1}}, ValueError, "'n_updates'\\] must be an integer >= 0"),
+        ({"discriminator_kwargs": {"window_length": 64}}, ValueError, r"window_length'\] \(64\) must be <= n_steps"),
+        ({"discriminator_kwargs": {"net_arch": [8, 0]}}, ValueError, "net_arch'\\] must be a list of positive"),
+        ({"discriminator_kwargs": {"learning_rate": 0.0}}, ValueError, "learning_rate'\\] must be positive"),
+        ({"discriminator_kwargs": {"learning_rate": "exp_3"}}, ValueError, "must look like 'lin_3e-4'"),
+        ({"discriminator_kwargs": {"gradient_penalty": -1.0}}, ValueError, "gradient_penalty"),
+        ({"discriminator_kwargs": {"label_smoothing": 0.5}}, ValueError, "label_smoothing"),
+        ({"discriminator_kwargs": {"max_accuracy": 0.2}}, ValueError, "max_accuracy"),
+        ({"discriminator_kwargs": {"activation_fn": "relu"}}, ValueError, "activation_fn"),
+        ({"discriminator_kwargs": [1]}, TypeError, "discriminator_kwargs must be a dict"),
+    ],
+)
+def test_invalid_arguments_fail_at_construction(kwargs, error, match):
+    kwargs.setdefault("discriminator_kwargs", dict(TINY_RECURRENT_D) | {})
+    if "discriminator_kwargs" in kwargs and isinstance(kwargs["discriminator_kwargs"], dict):
+        kwargs["discriminator_kwargs"] = {"window_length": 8, **kwargs["discriminator_kwargs"]}
+    with pytest.raises(error, match=match):
+        tiny_rirl(cartpole_env(), kwargs.pop("demonstrations", None), **kwargs)
+
+
+def test_mlp_discriminator_rejects_recurrent_keys_and_gail_rejects_mu():
+    env = cartpole_env()
+    with pytest.raises(ValueError, match=r"unknown discriminator_kwargs key\(s\) \['window_length'\] for the MLP"):
+        IADRL("MlpPolicy", env, n_steps=N_STEPS, discriminator_kwargs={"window_length": 4})
+    with pytest.raises(TypeError, match="use IADRL to set mu"):
+        GAIL("MlpPolicy", env, n_steps=N_STEPS, mu=0.5)
+    assert GAIL("MlpPolicy", env, n_steps=N_STEPS, batch_size=16).mu == 0.0
+
+
+def test_linear_discriminator_learning_rate_string(demos):
+    model = tiny_rirl(cartpole_env(), demos, discriminator_kwargs=dict(TINY_RECURRENT_D, learning_rate="lin_1e-3"))
+    writer = capture_logger(model)
+    model.learn(3 * 2 * N_STEPS)
+    rates = [r["disc/learning_rate"] for r in writer.records]
+    assert rates[0] == pytest.approx(1e-3) and rates[-1] < rates[0]

@@ -1,0 +1,195 @@
+"""RIRL / IADRL / GAIL as SB3 algorithms: exact equivalence at mu=1, save/load, spaces, ALGOS."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from adversarial_fixtures import (
+    TINY_MLP_D,
+    TINY_MLP_POLICY,
+    TINY_POLICY,
+    TINY_RECURRENT_D,
+    cartpole_demos,
+    cartpole_env,
+)
+from sb3_contrib import RecurrentPPO
+from stable_baselines3 import PPO
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.save_util import load_from_zip_file
+
+from sb3_rirl.algos import ALGOS
+from sb3_rirl.demos import Demonstrations, record
+from sb3_rirl.gail import GAIL
+from sb3_rirl.iadrl import IADRL
+from sb3_rirl.policies import MlpLstmPolicy, MultiInputLstmPolicy
+from sb3_rirl.rirl import RIRL
+
+N_STEPS = 16
+PPO_ARGS = {"n_steps": N_STEPS, "batch_size": 16, "n_epochs": 2, "seed": 3}
+
+
+@pytest.fixture(scope="module")
+def demos():
+    return cartpole_demos()
+
+
+def params_equal(a: th.nn.Module, b: th.nn.Module) -> bool:
+    sa, sb = a.state_dict(), b.state_dict()
+    return sa.keys() == sb.keys() and all(th.equal(sa[k], sb[k]) for k in sa)
+
+
+def test_algos_registry():
+    assert ALGOS == {"rirl": RIRL, "iadrl": IADRL, "gail": GAIL, "ppo": PPO, "ppo_lstm": RecurrentPPO}
+    assert RIRL.policy_aliases["MlpLstmPolicy"] is MlpLstmPolicy
+    assert RIRL.policy_aliases["MultiInputLstmPolicy"] is MultiInputLstmPolicy
+
+
+def test_default_sizes_follow_the_paper(demos):
+    model = RIRL("MlpLstmPolicy", cartpole_env(), demonstrations=demos)
+    assert model.policy.lstm_actor.hidden_size == 128
+    assert [m.out_features for m in model.policy.mlp_extractor.policy_net if isinstance(m, th.nn.Linear)] == [512] * 3
+    assert model.discriminator.lstm.hidden_size == 128
+    assert [m.out_features for m in model.discriminator.head if isinstance(m, th.nn.Linear)] == [128, 128, 1]
+    iadrl = IADRL("MlpPolicy", cartpole_env(), demonstrations=demos)
+    assert [m.out_features for m in iadrl.policy.mlp_extractor.value_net if isinstance(m, th.nn.Linear)] == [512] * 3
+
+
+def test_rirl_with_mu_one_is_exactly_recurrent_ppo(demos):
+    env_kwargs = {"max_episode_steps": 20}  # truncations exercise the bootstrap path
+    rirl = RIRL(
+        MlpLstmPolicy, make_vec_env("CartPoleNoVel-v1", 2, seed=1, env_kwargs=env_kwargs), demonstrations=demos,
+        mu=1.0, policy_kwargs=TINY_POLICY, discriminator_kwargs=TINY_RECURRENT_D, **PPO_ARGS,
+    )  # fmt: skip
+    d_init = [p.detach().clone() for p in rirl.discriminator.parameters()]
+    rirl.learn(3 * 2 * N_STEPS)  # each model is built and trained in turn: the seed is set at construction
+    ppo = RecurrentPPO(
+        MlpLstmPolicy, make_vec_env("CartPoleNoVel-v1", 2, seed=1, env_kwargs=env_kwargs),
+        policy_kwargs=TINY_POLICY, **PPO_ARGS,
+    )  # fmt: skip
+    ppo.learn(3 * 2 * N_STEPS)
+    assert params_equal(rirl.policy, ppo.policy)
+    assert not params_equal(ppo.policy, RecurrentPPO(MlpLstmPolicy, cartpole_env(), policy_kwargs=TINY_POLICY, **PPO_ARGS).policy)
+    assert any(not th.equal(a, b) for a, b in zip(d_init, rirl.discriminator.parameters())), "D must still train"
+
+
+def test_iadrl_with_mu_one_is_exactly_ppo(demos):
+    iadrl = IADRL(
+        "MlpPolicy", cartpole_env(seed=2), demonstrations=demos, mu=1.0, policy_kwargs=TINY_MLP_POLICY,
+        discriminator_kwargs=TINY_MLP_D, **PPO_ARGS,
+    )  # fmt: skip
+    iadrl.learn(3 * 2 * N_STEPS)
+    ppo = PPO("MlpPolicy", cartpole_env(seed=2), policy_kwargs=TINY_MLP_POLICY, **PPO_ARGS)
+    ppo.learn(3 * 2 * N_STEPS)
+    assert params_equal(iadrl.policy, ppo.policy)
+
+
+def test_save_load_round_trip_and_resume(tmp_path, demos):
+    env = cartpole_env()
+    model = RIRL(
+        "MlpLstmPolicy", env, demonstrations=demos, mu=0.5, reward_form="neg_log_1m_d", policy_kwargs=TINY_POLICY,
+        discriminator_kwargs=TINY_RECURRENT_D, normalize_imitation_reward=True, **PPO_ARGS,
+    )  # fmt: skip
+    model.learn(2 * 2 * N_STEPS)
+    path = tmp_path / "rirl.zip"
+    model.save(path)
+
+    data, params, _ = load_from_zip_file(path)
+    assert {"discriminator", "discriminator.optimizer"} <= set(params)
+    assert "demonstrations" not in data and "_demonstrations" not in data and "_disc_state" not in data
+
+    loaded = RIRL.load(path, env=cartpole_env(), demonstrations=demos)
+    assert (loaded.mu, loaded.reward_form, loaded.discriminator_kwargs) == (0.5, "neg_log_1m_d", TINY_RECURRENT_D)
+    assert params_equal(loaded.policy, model.policy) and params_equal(loaded.discriminator, model.discriminator)
+    assert loaded.discriminator.optimizer.state_dict()["state"][0]["step"] == model.discriminator.optimizer.state_dict()["state"][0]["step"]
+    assert loaded._imitation_reward_rms.count == model._imitation_reward_rms.count
+
+    obs = np.stack([cartpole_env().reset() for _ in range(1)])[0]
+    starts = np.ones(2, dtype=bool)
+    a1, s1 = model.predict(obs, episode_start=starts, deterministic=True)
+    a2, s2 = loaded.predict(obs, episode_start=starts, deterministic=True)
+    assert np.array_equal(a1, a2) and all(np.array_equal(x, y) for x, y in zip(s1, s2))
+    steps = demos.episode(0)
+    assert np.array_equal(
+        model.discriminator_logits(steps["observations"], steps["actions"]),
+        loaded.discriminator_logits(steps["observations"], steps["actions"]),
+    )
+    loaded.learn(2 * N_STEPS, reset_num_timesteps=False)
+    assert loaded.num_timesteps == model.num_timesteps + 2 * N_STEPS
+
+
+def test_demonstrations_path_survives_save_and_load(tmp_path, demos):
+    demos.save(tmp_path / "d.npz")
+    model = RIRL("MlpLstmPolicy", cartpole_env(), demonstrations=str(tmp_path / "d.npz"), policy_kwargs=TINY_POLICY,
+                 discriminator_kwargs=TINY_RECURRENT_D, **PPO_ARGS)  # fmt: skip
+    model.save(tmp_path / "m.zip")
+    loaded = RIRL.load(tmp_path / "m.zip", env=cartpole_env())
+    assert loaded.demonstrations == str(tmp_path / "d.npz")
+    loaded.learn(2 * N_STEPS)
+    assert loaded.expert_demonstrations == demos
+
+
+def test_loading_a_rirl_file_with_recurrent_ppo_fails_clearly(tmp_path, demos):
+    model = RIRL("MlpLstmPolicy", cartpole_env(), demonstrations=demos, policy_kwargs=TINY_POLICY,
+                 discriminator_kwargs=TINY_RECURRENT_D, **PPO_ARGS)  # fmt: skip
+    model.save(tmp_path / "rirl.zip")
+    with pytest.raises(ValueError, match="Key discriminator is an invalid object name"):
+        RecurrentPPO.load(tmp_path / "rirl.zip")
+
+
+def test_box_actions_with_gsde_on_pendulum():
+    env = make_vec_env("PendulumNoVel-v1", n_envs=2, seed=0)
+    rng = np.random.default_rng(0)
+    # a 'policy' that saturates its torque: stored actions are clipped to the action bounds
+    demos = record("PendulumNoVel-v1", expert=lambda obs: np.array([2.0 * np.sign(obs[1] + 1e-3)], np.float32),
+                   n_episodes=2, seed=0, env_kwargs={"max_episode_steps": 30})  # fmt: skip
+    model = RIRL("MlpLstmPolicy", env, demonstrations=demos, use_sde=True, sde_sample_freq=4,
+                 policy_kwargs=TINY_POLICY, discriminator_kwargs=TINY_RECURRENT_D, **PPO_ARGS)  # fmt: skip
+    model.learn(2 * 2 * N_STEPS)
+    wild = rng.normal(0, 50, size=(5, 1)).astype(np.float32)
+    feats = model.discriminator.action_features(th.as_tensor(wild), (5,))
+    assert feats.abs().max() <= 2.0
+
+
+class DictMultiDiscreteEnv(gym.Env):
+    """A tiny env with Dict observations and MultiDiscrete actions (reward: match the target digit)."""
+
+    observation_space = gym.spaces.Dict(
+        {"pos": gym.spaces.Box(-1.0, 1.0, (2,), np.float32), "target": gym.spaces.Discrete(3)}
+    )
+    action_space = gym.spaces.MultiDiscrete([3, 2])
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t, self.target = 0, int(self.np_random.integers(3))
+        return self._obs(), {}
+
+    def _obs(self):
+        return {"pos": self.np_random.uniform(-1, 1, 2).astype(np.float32), "target": self.target}
+
+    def step(self, action):
+        self.t += 1
+        return self._obs(), float(action[0] == self.target), False, self.t >= 10, {}
+
+
+def test_dict_observations_and_multidiscrete_actions():
+    gym.register("DictMultiDiscrete-v0", entry_point=DictMultiDiscreteEnv)
+    demos = record("DictMultiDiscrete-v0", expert=lambda obs: np.array([obs["target"], 1]), n_episodes=2, seed=0)
+    assert isinstance(demos, Demonstrations)
+    env = make_vec_env("DictMultiDiscrete-v0", n_envs=2, seed=0)
+    model = RIRL("MultiInputLstmPolicy", env, demonstrations=demos, policy_kwargs=TINY_POLICY,
+                 discriminator_kwargs=TINY_RECURRENT_D, **PPO_ARGS)  # fmt: skip
+    assert isinstance(model.policy, MultiInputLstmPolicy)
+    model.learn(2 * 2 * N_STEPS)
+    gail = GAIL("MultiInputPolicy", env, demonstrations=demos, policy_kwargs=TINY_MLP_POLICY,
+                discriminator_kwargs=TINY_MLP_D, **PPO_ARGS)  # fmt: skip
+    gail.learn(2 * N_STEPS)
+
+
+def test_unsupported_spaces_fail_at_construction(demos):
+    class TupleObsEnv(DictMultiDiscreteEnv):
+        observation_space = gym.spaces.Tuple([gym.spaces.Discrete(2), gym.spaces.Discrete(2)])
+
+    with pytest.raises(ValueError, match="the discriminator does not support Tuple observations"):
+        IADRL("MlpPolicy", TupleObsEnv(), demonstrations=demos, n_steps=N_STEPS)

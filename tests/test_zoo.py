@@ -1,0 +1,287 @@
+"""Hyperparameter files and the rl-zoo3 wrappers (sb3_rirl.zoo, sb3_rirl.train, sb3_rirl.enjoy)."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import optuna
+import pytest
+
+from sb3_rirl import enjoy, train, zoo
+
+ALGOS = ("ppo", "ppo_lstm", "rirl", "iadrl", "gail")
+STORE_IDS = ("RFIDStoreSmall-v0", "RFIDStoreMedium-v0", "RFIDStore-v0", "RFIDStoreDynamic-v0")
+NOVEL_IDS = ("CartPoleNoVel-v1", "PendulumNoVel-v1")
+# settings that must agree across algorithms for the comparison to be fair
+BASIC_KEYS = (
+    "n_envs",
+    "n_timesteps",
+    "n_steps",
+    "batch_size",
+    "n_epochs",
+    "learning_rate",
+    "gamma",
+    "gae_lambda",
+    "ent_coef",
+    "normalize",
+)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def registered():
+    zoo.register()
+
+
+def _entries():
+    for algo in ALGOS:
+        for env_id in zoo.read_hyperparams_file(zoo.hyperparams_path(algo)):
+            yield algo, env_id
+
+
+def _build(algo: str, env_id: str, params: dict | None = None):
+    """Construct the model exactly as rl-zoo3's train would (our ExperimentManager), without training."""
+    manager = zoo.experiment_manager_class()(
+        argparse.Namespace(),
+        algo,
+        env_id,
+        "unused",
+        n_timesteps=1,
+        eval_freq=-1,
+        seed=0,
+        verbose=0,
+        config=str(zoo.hyperparams_path(algo)),
+        hyperparams={"n_envs": 1, **(params or {})},
+    )
+    with contextlib.redirect_stdout(io.StringIO()):
+        hyperparams, _ = manager.read_hyperparameters()
+        hyperparams, *_ = manager._preprocess_hyperparams(hyperparams)
+        env = manager.create_envs(1, no_log=True)
+        return zoo.get_algo(algo)(env=env, seed=0, verbose=0, device="cpu", **hyperparams)
+
+
+def test_every_file_has_the_required_entries():
+    for algo in ALGOS:
+        entries = zoo.read_hyperparams_file(zoo.hyperparams_path(algo))
+        missing = [e for e in (*STORE_IDS, *NOVEL_IDS) if e not in entries]
+        assert not missing, f"{algo}.yml lacks {missing}"
+
+
+@pytest.mark.parametrize(("algo", "env_id"), list(_entries()))
+def test_every_entry_constructs_its_model(algo, env_id):
+    model = _build(algo, env_id)
+    assert isinstance(model, zoo.get_algo(algo))
+    assert model.env.num_envs == 1
+    entry = zoo.load_hyperparams(algo, env_id)
+    if "mu" in entry:
+        assert model.mu == pytest.approx(entry["mu"])
+    if isinstance(entry.get("demonstrations"), dict):  # translated: recorded from the expert at learn()
+        assert model.demonstrations is None
+        assert model.n_demo_episodes == entry["demonstrations"]["episodes"]
+
+
+@pytest.mark.parametrize("env_id", STORE_IDS + NOVEL_IDS)
+def test_fair_comparison_basic_settings_agree(env_id):
+    entries = {algo: zoo.load_hyperparams(algo, env_id) for algo in ALGOS}
+    for key in BASIC_KEYS:
+        values = {algo: entries[algo].get(key) for algo in ALGOS}
+        assert len({repr(v) for v in values.values()}) == 1, f"{env_id}: {key} differs: {values}"
+    # the recurrent pair and the memoryless trio share their network sizes too
+    if env_id in STORE_IDS:
+        assert entries["rirl"]["policy_kwargs"] == entries["ppo_lstm"]["policy_kwargs"]
+        assert (
+            entries["iadrl"]["policy_kwargs"]
+            == entries["gail"]["policy_kwargs"]
+            == entries["ppo"]["policy_kwargs"]
+        )
+
+
+def test_novel_lstm_entries_are_rl_zoo3s():
+    import yaml
+    from rl_zoo3 import exp_manager
+
+    upstream = yaml.safe_load(
+        (Path(exp_manager.__file__).parent / "hyperparams" / "ppo_lstm.yml").read_text()
+    )
+    for env_id in NOVEL_IDS:
+        ours = zoo.load_hyperparams("ppo_lstm", env_id)
+        assert ours == upstream[env_id]
+        rirl = zoo.load_hyperparams("rirl", env_id)
+        assert {k: v for k, v in rirl.items() if k not in zoo.ADVERSARIAL_KEYS} == upstream[env_id]
+
+
+def test_translate_demonstrations_mapping_and_path():
+    out = zoo.translate_adversarial(
+        "rirl", {"demonstrations": {"expert": "scripted", "episodes": 7}, "mu": 0.2}
+    )
+    assert out == {"demonstrations": None, "n_demo_episodes": 7, "mu": 0.2}
+    assert zoo.translate_adversarial("iadrl", {"demonstrations": "~/d.npz"})["demonstrations"] == str(
+        Path.home() / "d.npz"
+    )
+    assert (
+        zoo.translate_adversarial("gail", {"demonstrations": {"path": "d.npz"}})["demonstrations"] == "d.npz"
+    )
+    assert zoo.translate_adversarial("rirl", {"discriminator_kwargs": "dict(net_arch=[8])"})[
+        "discriminator_kwargs"
+    ] == {"net_arch": [8]}
+
+
+@pytest.mark.parametrize(
+    ("algo", "hyperparams", "message"),
+    [
+        ("rirl", {"demonstrations": {"expert": "scripted", "epsiodes": 3}}, "unknown keys"),
+        ("rirl", {"demonstrations": {"expert": "human"}}, "expert must be one of"),
+        ("rirl", {"demonstrations": {"episodes": 0}}, "positive integer"),
+        ("rirl", {"demonstrations": {"episodes": 2}, "n_demo_episodes": 3}, "once"),
+        ("rirl", {"demonstrations": 3}, "must be a path"),
+        ("rirl", {"discriminator_kwargs": [1]}, "must be a mapping"),
+        ("ppo", {"mu": 0.5}, "takes no adversarial settings"),
+    ],
+)
+def test_translate_errors(algo, hyperparams, message):
+    with pytest.raises(ValueError, match=message):
+        zoo.translate_adversarial(algo, hyperparams)
+
+
+def test_hyperparameter_file_errors(tmp_path):
+    with pytest.raises(ValueError, match="no packaged hyperparameters for algorithm 'sac3'"):
+        zoo.hyperparams_path("sac3")
+    with pytest.raises(ValueError, match="unknown algorithm 'nope'"):
+        zoo.get_algo("nope")
+    bad = tmp_path / "bad.yml"
+    bad.write_text("RFIDStoreSmall-v0:\n  n_envs: [1\n")
+    with pytest.raises(ValueError, match="malformed YAML"):
+        zoo.read_hyperparams_file(bad)
+    bad.write_text("RFIDStoreSmall-v0: 3\n")
+    with pytest.raises(ValueError, match="expected a mapping"):
+        zoo.read_hyperparams_file(bad)
+    bad.write_text("RFIDStoreSmall-v0:\n  n_envs: 1\n")
+    with pytest.raises(ValueError, match="has no n_timesteps"):
+        zoo.read_hyperparams_file(bad)
+    with pytest.raises(ValueError, match="no hyperparameters for rirl on 'Nope-v0'"):
+        zoo.load_hyperparams("rirl", "Nope-v0")
+
+
+def test_default_conf_is_added_only_when_missing():
+    argv = train.with_default_conf(["--algo", "rirl", "--env", "RFIDStoreSmall-v0"])
+    assert argv[-2:] == ["-conf", str(zoo.hyperparams_path("rirl"))]
+    assert train.with_default_conf(["--algo=iadrl"])[-1] == str(zoo.hyperparams_path("iadrl"))
+    assert train.with_default_conf([])[-1] == str(zoo.hyperparams_path("ppo"))  # rl-zoo3's default --algo
+    assert train.with_default_conf(["--algo", "rirl", "-conf", "mine.yml"]) == [
+        "--algo",
+        "rirl",
+        "-conf",
+        "mine.yml",
+    ]
+    assert train.with_default_conf(["--algo", "a2c"]) == ["--algo", "a2c"]  # rl-zoo3's own file
+
+
+def test_registration_fills_rl_zoo3():
+    from rl_zoo3 import hyperparams_opt, utils
+
+    for algo in ("rirl", "iadrl", "gail"):
+        assert utils.ALGOS[algo] is zoo.get_algo(algo)
+        assert algo in hyperparams_opt.HYPERPARAMS_SAMPLER and algo in hyperparams_opt.HYPERPARAMS_CONVERTER
+    assert "RFIDStoreSmall-v0" in gym.registry and "CartPoleNoVel-v1" in gym.registry
+    import rl_zoo3.train
+
+    assert rl_zoo3.train.ExperimentManager is zoo.experiment_manager_class()
+
+
+@pytest.mark.parametrize("algo", ["rirl", "iadrl", "gail"])
+def test_optuna_samplers_give_constructible_models(algo):
+    from rl_zoo3 import hyperparams_opt
+
+    trial = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0)).ask()
+    params = hyperparams_opt.HYPERPARAMS_SAMPLER[algo](trial, 2, 1, {})
+    assert ("mu" in params) == (algo != "gail")
+    assert params["reward_form"] in ("log_d", "neg_log_1m_d", "logit")
+    model = _build(algo, "RFIDStoreSmall-v0", params)
+    assert model.reward_form == params["reward_form"]
+    converted = hyperparams_opt.HYPERPARAMS_CONVERTER[algo](dict(trial.params))
+    assert converted["reward_form"] == params["reward_form"]
+
+
+SMALL = [
+    "n_envs:2",
+    "n_steps:64",
+    "batch_size:64",
+    "n_epochs:1",
+    "policy_kwargs:dict(net_arch=[16],lstm_hidden_size=16)",
+    "demonstrations:dict(expert='scripted',episodes=2)",
+    "discriminator_kwargs:dict(net_arch=[16],lstm_hidden_size=16,window_length=16)",
+]
+
+
+def test_zoo_train_then_enjoy_end_to_end(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    train.main(
+        [
+            "--algo",
+            "rirl",
+            "--env",
+            "RFIDStoreSmall-v0",
+            "-n",
+            "512",
+            "--seed",
+            "3",
+            "--eval-freq",
+            "256",
+            "--eval-episodes",
+            "1",
+        ]
+        + ["-f", "logs", "--num-threads", "1", "-params", *SMALL]
+    )
+    run = tmp_path / "logs" / "rirl" / "RFIDStoreSmall-v0_1"
+    assert (run / "RFIDStoreSmall-v0.zip").is_file()
+    assert (run / "best_model.zip").is_file()  # --eval-freq worked
+    config = (run / "RFIDStoreSmall-v0" / "config.yml").read_text()
+    assert "expert: scripted" in config  # rl-zoo3's saved config keeps the key as written, not translated
+    model = zoo.get_algo("rirl").load(run / "RFIDStoreSmall-v0.zip", device="cpu")
+    assert model.num_timesteps >= 512 and model.mu == pytest.approx(0.1)
+    capsys.readouterr()
+    enjoy.main(
+        [
+            "--algo",
+            "rirl",
+            "--env",
+            "RFIDStoreSmall-v0",
+            "-f",
+            "logs",
+            "--no-render",
+            "-n",
+            "450",
+            "--num-threads",
+            "1",
+        ]
+    )
+    printed = capsys.readouterr().out
+    assert "Episode Reward" in printed  # at least one full episode (400-step limit) was played
+
+
+def test_zoo_train_continues_from_a_trained_agent(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    common = [
+        "--algo",
+        "ppo_lstm",
+        "--env",
+        "CartPoleNoVel-v1",
+        "--eval-freq",
+        "-1",
+        "-f",
+        "logs",
+        "--num-threads",
+        "1",
+    ]
+    train.main([*common, "-n", "256", "-params", "n_envs:2"])
+    first = tmp_path / "logs" / "ppo_lstm" / "CartPoleNoVel-v1_1" / "CartPoleNoVel-v1.zip"
+    train.main([*common, "-n", "256", "-i", str(first), "-params", "n_envs:2"])
+    second = zoo.get_algo("ppo_lstm").load(
+        tmp_path / "logs" / "ppo_lstm" / "CartPoleNoVel-v1_2" / "CartPoleNoVel-v1.zip"
+    )
+    assert second.num_timesteps > 256
+    assert np.isfinite(second.policy.parameters().__next__().detach().numpy()).all()
