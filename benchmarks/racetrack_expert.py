@@ -17,10 +17,18 @@ from sb3_rirl.envs.racetrack import ENV_ID, HORIZON, register
 from sb3_rirl.experts import get_expert
 
 
-def evaluate(episodes: int, seed: int, noise: float, horizon: int, verbose: bool = True) -> dict[str, float]:
+def evaluate(
+    episodes: int,
+    seed: int,
+    noise: float,
+    horizon: int,
+    other_vehicles: int | None = None,
+    verbose: bool = True,
+) -> dict[str, float]:
     """Run the expert for ``episodes`` seeded episodes; returns the summary statistics."""
     register()
-    env = gym.make(ENV_ID, horizon=horizon)
+    config = None if other_vehicles is None else {"other_vehicles": other_vehicles}
+    env = gym.make(ENV_ID, horizon=horizon, config=config)
     expert = get_expert(ENV_ID)(env, seed=seed, noise=noise)
     returns, distances, lengths, crashed, off_road, success = [], [], [], [], [], []
     start, steps = time.perf_counter(), 0
@@ -68,9 +76,17 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0, help="episode i is reset with seed + i")
     parser.add_argument("--noise", type=float, default=0.0, help="std of Gaussian action noise")
     parser.add_argument("--horizon", type=int, default=HORIZON)
+    parser.add_argument(
+        "--other-vehicles",
+        type=int,
+        default=None,
+        help="highway-env other_vehicles (1 front car + up to N-1 random ones); default: the env's 1",
+    )
     parser.add_argument("--quiet", action="store_true", help="print only the summary")
     args = parser.parse_args()
-    summary = evaluate(args.episodes, args.seed, args.noise, args.horizon, verbose=not args.quiet)
+    summary = evaluate(
+        args.episodes, args.seed, args.noise, args.horizon, args.other_vehicles, verbose=not args.quiet
+    )
     print(
         "summary "
         + " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in summary.items())

@@ -4,7 +4,7 @@ Every algorithm gets the same env, rollout size, minibatch size, epochs and pape
 (LSTM 128 for the recurrent ones, three 512-unit layers for actor and critic), runs ``--warmup`` rollouts
 untimed (demonstration recording, allocation) and then ``--rollouts`` timed ones. It prints fps, the ratio
 to stock RecurrentPPO, where the time went, and a forward+backward micro-benchmark of the LSTM sequence
-path (sb3-contrib's loop vs :func:`sb3_rirl.recurrent.process_sequence`) on real training minibatches.
+path (sb3-contrib's loop vs :func:`sb3_rirl.recurrent.process_sequence`) on training-like minibatches.
 
     python benchmarks/train_speed.py                               # RFIDStoreSmall-v0, 8 envs, n_steps 256
     python benchmarks/train_speed.py --env CartPoleNoVel-v1 --rollouts 1 --algos recurrent_ppo recurrent_ppo_fast
@@ -29,16 +29,20 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from sb3_contrib import RecurrentPPO
+from sb3_contrib.common.recurrent.buffers import RecurrentRolloutBuffer
 from sb3_contrib.common.recurrent.policies import (
     RecurrentActorCriticPolicy,
     RecurrentMultiInputActorCriticPolicy,
 )
+from sb3_contrib.common.recurrent.type_aliases import RecurrentRolloutBufferSamples
 from stable_baselines3 import PPO
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import VecEnv
+from torch import nn
 
+from sb3_rirl.experts import get_expert
 from sb3_rirl.policies import PAPER_POLICY_KWARGS, MlpLstmPolicy, MultiInputLstmPolicy
 from sb3_rirl.recurrent import (
     MaskedRecurrentDictRolloutBuffer,
@@ -111,6 +115,10 @@ def build_model(name: str, env: VecEnv, args: argparse.Namespace) -> BaseAlgorit
         return PPO(mlp_name, env, policy_kwargs=mlp_kwargs, **common)
     algo = find_algorithm(name.removesuffix("_mu1"))
     if algo is None:
+        print(f"{name:24s} skipped: not importable from sb3_rirl")
+        return None
+    if get_expert(args.env) is None:
+        print(f"{name:24s} skipped: no registered expert for {args.env} to record demonstrations with")
         return None
     if name in ("rirl_mu1", "rirl"):
         mu = {"mu": 1.0} if name == "rirl_mu1" else {}
@@ -123,8 +131,13 @@ def build_model(name: str, env: VecEnv, args: argparse.Namespace) -> BaseAlgorit
     raise ValueError(f"unknown algorithm {name!r}; choose from {ALGO_NAMES}")
 
 
+# CPU seconds of this process: with one torch thread this is the run's own cost, much less disturbed than
+# wall time when other jobs share the cores.
+clock = time.process_time
+
+
 class PhaseTimer:
-    """Seconds spent in the model's collect_rollouts, the base class's collection inside it, and train."""
+    """CPU seconds in the model's collect_rollouts, the base class's collection inside it, and train."""
 
     def __init__(self) -> None:
         self.seconds = {"collect": 0.0, "base_collect": 0.0, "train": 0.0}
@@ -132,11 +145,11 @@ class PhaseTimer:
     def wrap(self, key: str, fn: Callable) -> Callable:
         @functools.wraps(fn)
         def timed(*args: Any, **kwargs: Any) -> Any:
-            start = time.perf_counter()
+            start = clock()
             try:
                 return fn(*args, **kwargs)
             finally:
-                self.seconds[key] += time.perf_counter() - start
+                self.seconds[key] += clock() - start
 
         return timed
 
@@ -160,7 +173,7 @@ class PhaseTimer:
 
 
 def discriminator_seconds(model: BaseAlgorithm) -> float | None:
-    """Discriminator time reported by the model itself, if it keeps such a counter."""
+    """Discriminator wall seconds reported by the model itself, if it keeps such a counter."""
     for attribute in ("disc_seconds_total", "discriminator_seconds", "discriminator_time"):
         value = getattr(model, attribute, None)
         if isinstance(value, (int, float)):
@@ -181,15 +194,17 @@ def benchmark_algorithm(name: str, args: argparse.Namespace) -> dict[str, Any] |
     disc_before = discriminator_seconds(model)
     timer = PhaseTimer()
     with timer.attach(model):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), clock()
         model.learn(args.rollouts * rollout_steps, reset_num_timesteps=False)
-        wall = time.perf_counter() - start
+        wall, cpu = time.perf_counter() - start, clock() - start_cpu
     disc_after = discriminator_seconds(model)
     env.close()
     seconds = timer.seconds
     return {
         "name": name,
-        "fps": args.rollouts * rollout_steps / wall,
+        "fps": args.rollouts * rollout_steps / cpu,
+        "wall_fps": args.rollouts * rollout_steps / wall,
+        "cpu": cpu,
         "wall": wall,
         "warmup": warmup,
         "env_collect": seconds["base_collect"],
@@ -199,36 +214,53 @@ def benchmark_algorithm(name: str, args: argparse.Namespace) -> dict[str, Any] |
         "mask": isinstance(
             model.rollout_buffer, MaskedRecurrentRolloutBuffer | MaskedRecurrentDictRolloutBuffer
         ),
-        "model": model,
     }
 
 
-def micro_benchmark(model: RecurrentPPO, repeats: int) -> dict[str, float]:
-    """Seconds per training epoch of LSTM forward+backward over the model's real buffer minibatches."""
-    lstm = model.policy.lstm_actor
-    set_random_seed(0)  # the buffer draws its split point from the global numpy RNG
-    batches = list(model.rollout_buffer.get(model.batch_size))
-    inputs = [
-        (
-            model.policy.extract_features(b.observations, model.policy.pi_features_extractor),
-            b.lstm_states.pi,
-            b.episode_starts,
-        )
-        for b in batches
-    ]
-    results = {}
+def training_like_batches(
+    args: argparse.Namespace, obs_dim: int, hidden: int, episode_length: int
+) -> list[RecurrentRolloutBufferSamples]:
+    """One epoch of minibatches from sb3-contrib's own buffer, filled with random data whose episodes last
+    ``episode_length`` steps, each env at its own phase (as in a long run, envs out of step)."""
+    rng = np.random.default_rng(args.seed)
+    n_steps, n_envs = args.n_steps, args.n_envs
+    buffer = RecurrentRolloutBuffer(
+        n_steps,
+        spaces.Box(-1.0, 1.0, (obs_dim,)),
+        spaces.Box(-1.0, 1.0, (2,)),
+        (n_steps, 1, n_envs, hidden),
+        "cpu",
+        n_envs=n_envs,
+    )
+    buffer.observations = rng.standard_normal(buffer.observations.shape).astype(np.float32)
+    phase = rng.integers(episode_length, size=n_envs)
+    buffer.episode_starts = ((np.arange(n_steps)[:, None] + phase) % episode_length == 0).astype(np.float32)
+    for name in ("hidden_states_pi", "cell_states_pi", "hidden_states_vf", "cell_states_vf"):
+        setattr(buffer, name, rng.standard_normal(buffer.hidden_state_shape).astype(np.float32))
+    buffer.full = True
+    set_random_seed(args.seed)  # the buffer draws its split point from the global numpy RNG
+    return list(buffer.get(args.batch_size))
+
+
+def micro_benchmark(
+    args: argparse.Namespace, obs_dim: int, hidden: int, episode_length: int
+) -> dict[str, float]:
+    """CPU seconds per epoch of LSTM forward+backward over training-like minibatches, stock vs fast."""
+    th.manual_seed(args.seed)
+    lstm = nn.LSTM(obs_dim, hidden)
+    batches = training_like_batches(args, obs_dim, hidden, episode_length)
+    results: dict[str, float] = {}
     for label, fn in [("stock", RecurrentActorCriticPolicy._process_sequence), ("fast", process_sequence)]:
         best = float("inf")
-        for _ in range(repeats):
-            start = time.perf_counter()
-            for features, states, starts in inputs:
-                output, (h_n, c_n) = fn(features.detach(), states, starts, lstm)
+        for _ in range(args.micro_repeats):
+            start = clock()
+            for batch in batches:
+                output, (h_n, c_n) = fn(batch.observations, batch.lstm_states.pi, batch.episode_starts, lstm)
                 (output.sum() + h_n.sum() + c_n.sum()).backward()
-            best = min(best, time.perf_counter() - start)
+            best = min(best, clock() - start)
         results[label] = best
-    lstm.zero_grad()
-    results["n_batches"] = len(inputs)
-    results["mean_seq_len"] = float(np.mean([b.mask.numel() / b.lstm_states.pi[0].shape[1] for b in batches]))
+    results["with_reset"] = sum(bool(b.episode_starts.any()) for b in batches) / len(batches)
+    results["n_batches"] = len(batches)
     return results
 
 
@@ -268,40 +300,53 @@ def main() -> None:
     for name in args.algos:
         result = benchmark_algorithm(name, args)
         if result is None:
-            print(f"{name:24s} skipped: not importable from sb3_rirl")
             continue
         results.append(result)
-        print(f"{name:24s} {result['fps']:8.1f} fps  (warm-up {result['warmup']:.1f} s)", flush=True)
+        print(
+            f"{name:24s} {result['fps']:8.1f} fps (CPU), {result['wall_fps']:8.1f} fps (wall), "
+            f"warm-up {result['warmup']:.1f} s",
+            flush=True,
+        )
 
     base_fps = next((r["fps"] for r in results if r["name"] == BASELINE), None)
     print(
-        f"\n{'algorithm':20s} {'fps':>8s} {'x stock':>8s} {'env s':>7s} {'after s':>8s} {'train s':>8s} {'D share':>8s}"
+        f"\n{'algorithm':24s} {'fps':>7s} {'x stock':>7s} {'wall fps':>8s} {'env s':>6s} {'after s':>7s} "
+        f"{'train s':>7s} {'after %':>7s} {'D wall %':>8s} {'mask':>4s}"
     )
     for r in results:
-        ratio = f"{r['fps'] / base_fps:8.2f}" if base_fps else f"{'-':>8s}"
-        disc = r["disc"] if r["disc"] is not None else r["added_after_collect"]
-        share = (
-            f"{100 * disc / r['wall']:7.1f}%" if r["name"] in ("rirl", "rirl_mu1", "iadrl") else f"{'-':>8s}"
-        )
+        ratio = f"{r['fps'] / base_fps:7.2f}" if base_fps else f"{'-':>7s}"
+        after_share = 100 * r["added_after_collect"] / r["cpu"]
+        disc_share = f"{100 * r['disc'] / r['wall']:7.1f}%" if r["disc"] is not None else f"{'-':>8s}"
         print(
-            f"{r['name']:24s} {r['fps']:8.1f} {ratio} {r['env_collect']:7.1f} {r['added_after_collect']:8.1f} "
-            f"{r['train']:8.1f} {share} {'yes' if r['mask'] else 'no':>5s}"
+            f"{r['name']:24s} {r['fps']:7.1f} {ratio} {r['wall_fps']:8.1f} {r['env_collect']:6.1f} "
+            f"{r['added_after_collect']:7.1f} {r['train']:7.1f} {after_share:6.1f}% {disc_share} "
+            f"{'yes' if r['mask'] else 'no':>4s}"
         )
     print(
-        "env s: the base class's collect_rollouts; after s: what the algorithm adds after it (discriminator "
-        "training, scoring, relabelling); D share: the model's own discriminator timer if it has one, else 'after s', "
-        "as a share of the timed wall time; mask: padded steps skipped in the MLP heads (use_padding_mask)"
+        "fps: timed env steps per CPU second of this process; wall fps: per wall second. env s / after s / train s:\n"
+        "CPU seconds in the base class's collect_rollouts, in what the algorithm adds after it (discriminator\n"
+        "training, scoring, relabelling) and in train(). after %: after s / total CPU s. D wall %: the model's own\n"
+        "discriminator timer (disc_seconds_total) / wall s. mask: padded steps skipped in the MLP heads."
     )
 
-    recurrent = [r for r in results if isinstance(r["model"], RecurrentPPO)]
-    if args.micro_repeats > 0 and recurrent:
-        micro = micro_benchmark(recurrent[0]["model"], args.micro_repeats)
+    if args.micro_repeats > 0:
+        env = make_env(args.env, 1, args.seed)
+        obs_dim = int(np.prod(env.observation_space.shape or (0,)))
+        max_steps = getattr(env.envs[0].spec, "max_episode_steps", None) if hasattr(env, "envs") else None
+        env.close()
+        hidden = PAPER_POLICY_KWARGS["lstm_hidden_size"]
         print(
-            f"\nprocess_sequence forward+backward, one epoch of real minibatches ({micro['n_batches']} batches, "
-            f"mean padded sequence length {micro['mean_seq_len']:.1f}), best of {args.micro_repeats}:\n"
-            f"  sb3-contrib {1000 * micro['stock']:.1f} ms, sb3_rirl {1000 * micro['fast']:.1f} ms, "
-            f"speed-up {micro['stock'] / micro['fast']:.1f}x"
+            f"\nprocess_sequence forward+backward, LSTM {obs_dim}->{hidden}, one epoch of "
+            f"{args.n_envs}x{args.n_steps} steps in minibatches of {args.batch_size} (CPU ms, best of "
+            f"{args.micro_repeats}):"
         )
+        for episode_length in sorted({int(max_steps or 400), 100, 25}, reverse=True):
+            micro = micro_benchmark(args, obs_dim, hidden, episode_length)
+            print(
+                f"  episodes of {episode_length:4d} steps ({100 * micro['with_reset']:3.0f}% of minibatches "
+                f"with a reset): sb3-contrib {1000 * micro['stock']:7.1f}, sb3_rirl {1000 * micro['fast']:6.1f}, "
+                f"speed-up {micro['stock'] / micro['fast']:5.1f}x"
+            )
 
 
 if __name__ == "__main__":

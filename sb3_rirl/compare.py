@@ -15,7 +15,8 @@ Layout of ``OUT``::
     OUT/fig6_training_reward.png, fig7_training_steps.png, fig8_unscanned_cdf.png
 
 Every run is built by rl-zoo3's ExperimentManager (ours, see :mod:`sb3_rirl.zoo`) from the algorithm's YAML
-entry with ``n_timesteps`` replaced by the comparison budget and the same ``-params`` overrides for all, so
+entry with ``n_timesteps`` replaced by the comparison budget and the same ``-params`` overrides for all
+(adversarial keys such as ``mu`` or ``demonstrations`` only reach the adversarial algorithms), so
 a run is exactly ``python -m sb3_rirl.train --algo A --env E --seed S -n N``. The test evaluation uses
 episodes ``eval_seed .. eval_seed + eval_episodes - 1`` for every run and the expert (see
 :mod:`sb3_rirl.evaluation`). ``rirl plot OUT`` redraws the figures and table from the CSVs alone.
@@ -251,7 +252,12 @@ def make_specs(
         if not conf.is_file():
             raise ValueError(f"no hyperparameter file for {algo}: {conf}")
         entry = zoo.load_hyperparams(algo, env_id, conf)  # malformed YAML / missing entry fail here
-        zoo.translate_adversarial(algo, {**entry, **(params or {})})
+        overrides = {
+            k: v
+            for k, v in (params or {}).items()
+            if algo in zoo.ADVERSARIAL_ALGOS or k not in zoo.ADVERSARIAL_KEYS
+        }
+        zoo.translate_adversarial(algo, {**entry, **overrides})
         budget = int(timesteps if timesteps is not None else entry["n_timesteps"])
         for seed in seed_list:
             specs.append(
@@ -261,7 +267,7 @@ def make_specs(
                     env_id,
                     budget,
                     str(conf),
-                    dict(params or {}),
+                    overrides,
                     eval_episodes,
                     eval_seed,
                     tuple(eval_modes),

@@ -73,7 +73,12 @@ def _description_errors(attr: str) -> Iterator[None]:
     """A malformed space description in the metadata is a ValueError naming it."""
     try:
         yield
-    except (KeyError, TypeError, AttributeError, ValueError) as exc:  # the checks themselves only return lists
+    except (
+        KeyError,
+        TypeError,
+        AttributeError,
+        ValueError,
+    ) as exc:  # the checks themselves only return lists
         raise ValueError(
             f"metadata {attr!r} is not a valid space description ({type(exc).__name__}: {exc})"
         ) from exc
@@ -253,6 +258,14 @@ class Demonstrations:
         )
 
     __hash__ = None  # type: ignore[assignment]
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Unpickling: numpy does not keep the read-only flag, so set it again."""
+        self.__dict__.update(state)
+        for value in state.values():
+            for arr in value.values() if isinstance(value, dict) else [value]:
+                if isinstance(arr, np.ndarray):
+                    arr.setflags(write=False)
 
     # ------------------------------------------------------------------ learner access
     def transitions(self) -> tuple[Observations, np.ndarray]:

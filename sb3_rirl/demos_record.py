@@ -351,7 +351,16 @@ def record(
         env's id, which is kept as ``record_env_id``). With ``obs_transform`` its observation space describes
         the stored observations (and must hold them); otherwise pass ``observation_space`` or an unbounded
         Box of the transformed shape is recorded.
+    :param deterministic: passed to the expert's ``predict``.
+    :param progress: show a tqdm progress bar (episodes).
+    :param env_kwargs: ``gym.make`` overrides (only with an env id); recorded in the metadata.
+    :param observation_space: the space of the stored (transformed) observations, when not ``store_env_id``'s.
     :param noise: action noise of the registered expert (only with ``expert=None``).
+    :param expert_name: name recorded in the metadata (default: the model's class, the callable's name, or
+        ``registered:<factory>``).
+    :return: the episodes with metadata (env ids, env kwargs and config, both spaces, expert, seed, versions)
+        and per-episode infos: ``return``, ``length``, ``terminated``, ``truncated``, ``success`` (from the
+        last step's ``is_success``) and every numeric scalar of the last step's info (e.g. ``tags_read``).
     """
     if isinstance(n_episodes, bool) or not isinstance(n_episodes, (int, np.integer)) or n_episodes < 1:
         raise ValueError(f"n_episodes must be a positive integer, got {n_episodes!r}")

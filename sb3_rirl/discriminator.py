@@ -77,6 +77,10 @@ class Discriminator(nn.Module):
     """
 
     is_recurrent = False
+    action_low: th.Tensor
+    action_high: th.Tensor
+    #: the Adam optimizer, attached by the algorithm (saved as ``discriminator.optimizer``)
+    optimizer: th.optim.Optimizer
 
     def __init__(
         self,

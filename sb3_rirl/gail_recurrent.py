@@ -20,6 +20,10 @@ running normalisation of ``r_im`` (``normalize_imitation_reward``: subtract the 
 running std, then clip), and for D a gradient penalty, one-sided label smoothing, a cap on its updates per
 rollout (``n_updates``) and an optional early stop once it is accurate enough (``max_accuracy``).
 
+Under ``VecNormalize``, D sees observations as the policy does: the buffer's (normalised) ones, and the
+expert's normalised with the current statistics at each update. With ``norm_reward=True`` the env reward
+that is mixed in is the normalised one while ``r_im`` is not; prefer ``norm_reward=False`` here.
+
 The discriminator has its own random streams (a numpy ``Generator`` for its batches, its initial weights
 drawn inside ``torch.random.fork_rng`` from a seed derived from the model's), so it never changes the
 policy's: with ``mu=1`` the policy learns exactly what the base algorithm learns with the same seed.
@@ -28,12 +32,12 @@ policy's: with ``mu=1`` the policy learns exactly what the base algorithm learns
 from __future__ import annotations
 
 import copy
+import dataclasses
 import os
 import random
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, fields
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -55,7 +59,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from sb3_rirl import experts
-from sb3_rirl.demos import Demonstrations
+from sb3_rirl.demos import Demonstrations, record
 from sb3_rirl.discriminator import Discriminator, RecurrentDiscriminator, check_discriminator_spaces
 
 __all__ = [
@@ -92,7 +96,7 @@ REWARD_FORMS: dict[str, Callable[[np.ndarray], np.ndarray]] = {
 
 
 # ---------------------------------------------------------------------------------------- configuration
-@dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True)
 class DiscriminatorConfig:
     """Discriminator settings (``discriminator_kwargs``); the defaults follow the paper (LSTM 128, 2x128).
 
@@ -100,7 +104,8 @@ class DiscriminatorConfig:
     :param activation_fn: activation of those layers
     :param lstm_hidden_size: LSTM units (recurrent D only)
     :param n_lstm_layers: stacked LSTM layers (recurrent D only)
-    :param window_length: steps per training window (recurrent D only; the MLP D trains on single steps)
+    :param window_length: steps per training window (recurrent D only; the MLP D trains on single steps);
+        ``None``: 32, or ``n_steps`` when the rollout is shorter
     :param learning_rate: Adam learning rate: a float, a schedule of the progress remaining, or ``"lin_<x>"``
     :param n_updates: gradient steps per rollout (the cap on D's updates); 0 freezes D
     :param batch_size: windows (recurrent D) or transitions (MLP D) per class per gradient step;
@@ -115,7 +120,7 @@ class DiscriminatorConfig:
     activation_fn: type[nn.Module] = nn.ReLU
     lstm_hidden_size: int = 128
     n_lstm_layers: int = 1
-    window_length: int = 32
+    window_length: int | None = None
     learning_rate: float | str | Schedule = 3e-4
     n_updates: int = 4
     batch_size: int | None = None
@@ -167,13 +172,20 @@ def _learning_rate_schedule(value: float | str | Schedule) -> Schedule:
     return ConstantSchedule(float(value))
 
 
-def resolve_discriminator_kwargs(kwargs: dict[str, Any] | None, recurrent: bool) -> DiscriminatorConfig:
-    """Validate ``discriminator_kwargs`` (unknown keys, types, ranges) and fill in the defaults."""
+def resolve_discriminator_kwargs(
+    kwargs: dict[str, Any] | None, recurrent: bool, n_steps: int
+) -> DiscriminatorConfig:
+    """Validate ``discriminator_kwargs`` (unknown keys, types, ranges) and fill in the defaults.
+
+    :param n_steps: rollout length per env, the longest possible policy window
+    """
     if kwargs is None:
         kwargs = {}
     if not isinstance(kwargs, dict):
         raise TypeError(f"discriminator_kwargs must be a dict or None, got {type(kwargs).__name__}")
-    known = [f.name for f in fields(DiscriminatorConfig) if recurrent or f.name not in _RECURRENT_ONLY]
+    known = [
+        f.name for f in dataclasses.fields(DiscriminatorConfig) if recurrent or f.name not in _RECURRENT_ONLY
+    ]
     unknown = sorted(set(kwargs) - set(known))
     if unknown:
         which = "recurrent" if recurrent else "MLP"
@@ -194,7 +206,13 @@ def resolve_discriminator_kwargs(kwargs: dict[str, Any] | None, recurrent: bool)
         )
     _positive_int("lstm_hidden_size", cfg.lstm_hidden_size)
     _positive_int("n_lstm_layers", cfg.n_lstm_layers)
-    _positive_int("window_length", cfg.window_length)
+    window_length = cfg.window_length if cfg.window_length is not None else min(32, int(n_steps))
+    _positive_int("window_length", window_length)
+    if recurrent and window_length > n_steps:
+        raise ValueError(
+            f"discriminator_kwargs['window_length'] ({window_length}) must be <= n_steps ({n_steps}): "
+            "policy windows are cut from one rollout"
+        )
     _positive_int("n_updates", cfg.n_updates, minimum=0)
     batch_size = cfg.batch_size if cfg.batch_size is not None else (16 if recurrent else 512)
     _positive_int("batch_size", batch_size)
@@ -205,9 +223,10 @@ def resolve_discriminator_kwargs(kwargs: dict[str, Any] | None, recurrent: bool)
         _number("discriminator_kwargs['max_accuracy']", cfg.max_accuracy, 0.5, 1.0)
     return DiscriminatorConfig(
         **{
-            **{f.name: getattr(cfg, f.name) for f in fields(cfg)},
+            **{f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg)},
             "net_arch": tuple(int(u) for u in net_arch),
             "batch_size": batch_size,
+            "window_length": window_length,
         }
     )
 
@@ -254,7 +273,7 @@ class EnvRewardRecorder(BaseCallback):
         self.n_recorded = 0
 
     def _on_rollout_start(self) -> None:
-        buffer = self.model.rollout_buffer
+        buffer = self.model.rollout_buffer  # type: ignore[attr-defined]
         self.rewards = np.zeros((buffer.buffer_size, buffer.n_envs), dtype=np.float32)
         self.n_recorded = 0
 
@@ -273,13 +292,13 @@ def _map_obs(obs: Observations, fn: Callable[[np.ndarray], np.ndarray]) -> Obser
 @contextmanager
 def _global_rng_preserved() -> Iterator[None]:
     """Leaves Python's, numpy's and torch's (CPU) global random states as they were."""
-    py_state, np_state = random.getstate(), np.random.get_state()
+    py_state, np_state = random.getstate(), np.random.get_state()  # noqa: NPY002
     try:
         with th.random.fork_rng(devices=[]):
             yield
     finally:
         random.setstate(py_state)
-        np.random.set_state(np_state)
+        np.random.set_state(np_state)  # noqa: NPY002
 
 
 def _masked_mean(x: th.Tensor, mask: th.Tensor) -> th.Tensor:
@@ -319,7 +338,7 @@ class AdversarialMixin:
     observation_space: gym.spaces.Space
     action_space: gym.spaces.Space
     _last_obs: Any
-    _last_episode_starts: np.ndarray
+    _last_episode_starts: np.ndarray | None
     _current_progress_remaining: float
 
     def __init__(
@@ -362,7 +381,7 @@ class AdversarialMixin:
     # ------------------------------------------------------------------ set-up, validation, seeds
     def _check_adversarial_arguments(self) -> None:
         self._disc_config = resolve_discriminator_kwargs(
-            self.discriminator_kwargs, self.discriminator_class.is_recurrent
+            self.discriminator_kwargs, self.discriminator_class.is_recurrent, self.n_steps
         )
         _number("mu", self.mu, 0.0, 1.0)
         if self.reward_form not in REWARD_FORMS:
@@ -380,11 +399,6 @@ class AdversarialMixin:
         n_demo = self.n_demo_episodes
         if isinstance(n_demo, bool) or not isinstance(n_demo, (int, np.integer)) or n_demo < 1:
             raise ValueError(f"n_demo_episodes must be a positive integer, got {n_demo!r}")
-        if self.discriminator_class.is_recurrent and self._disc_config.window_length > self.n_steps:
-            raise ValueError(
-                f"discriminator_kwargs['window_length'] ({self._disc_config.window_length}) must be <= n_steps "
-                f"({self.n_steps}): policy windows are cut from one rollout"
-            )
         check_discriminator_spaces(self.observation_space, self.action_space)
 
     def _derived_seed(self, stream: int) -> int:
@@ -447,9 +461,11 @@ class AdversarialMixin:
                 "sb3_rirl.demos.record(env_id, expert=<SB3 model or policy>, n_episodes=50, seed=0), or register "
                 "an expert with sb3_rirl.experts.register_expert(env_id, factory)."
             )
-        from sb3_rirl.demos import record  # the recorder is only needed here
-
         spec = experts.env_spec(self.env)
+        assert spec is not None, "an env with a registered expert has a spec"
+        # the registered env (id, kwargs, time limit) without the wrappers added on top (Monitor, ...),
+        # which gymnasium cannot always rebuild; check_compatible catches any change of spaces they make
+        spec = dataclasses.replace(spec, additional_wrappers=())
         with _global_rng_preserved():
             demo_env = gym.make(spec)
             try:
@@ -520,6 +536,7 @@ class AdversarialMixin:
             logits, self.reward_form, self.imitation_reward_clip, self._imitation_reward_rms
         )
         relabel_rewards(buffer.rewards, env_rewards, r_im, self.mu)
+        assert self._last_episode_starts is not None
         buffer.compute_returns_and_advantage(last_values=self._last_values(), dones=self._last_episode_starts)
         elapsed = time.perf_counter() - start
         self.disc_seconds_total += elapsed
@@ -537,7 +554,7 @@ class AdversarialMixin:
         with th.no_grad():
             if isinstance(self.policy, RecurrentActorCriticPolicy):
                 starts = th.tensor(self._last_episode_starts, dtype=th.float32, device=self.device)
-                return self.policy.predict_values(obs, self._last_lstm_states.vf, starts)  # type: ignore[attr-defined]
+                return self.policy.predict_values(obs, self._last_lstm_states.vf, starts)  # type: ignore[attr-defined, arg-type]
             return self.policy.predict_values(obs)
 
     def _buffer_actions(self, actions: np.ndarray) -> np.ndarray:
@@ -632,7 +649,7 @@ class AdversarialMixin:
         cfg, disc = self._disc_config, self.discriminator
         learning_rate = self._disc_lr_schedule(self._current_progress_remaining)
         update_learning_rate(disc.optimizer, learning_rate)
-        length = cfg.window_length if disc.is_recurrent else 1
+        length = int(cfg.window_length) if disc.is_recurrent else 1  # type: ignore[arg-type]
         n = int(cfg.batch_size)  # type: ignore[arg-type]
         use_penalty = cfg.gradient_penalty > 0 and cfg.n_updates > 0
         history: list[dict[str, float]] = []

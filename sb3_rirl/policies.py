@@ -1,13 +1,17 @@
 """Recurrent actor-critic policies that use the fast, exact LSTM path of :mod:`sb3_rirl.recurrent`.
 
 They are sb3-contrib's recurrent policies with ``_process_sequence`` replaced by
-:func:`sb3_rirl.recurrent.process_sequence` and nothing else changed (same defaults, parameters and
-state dict), so they plug into ``RecurrentPPO`` and load weights saved from the stock classes::
+:func:`sb3_rirl.recurrent.process_sequence` (same defaults, parameters and state dict), so they plug into
+``RecurrentPPO`` and load weights saved from the stock classes. The only other change is opt-in: with
+:func:`sb3_rirl.recurrent.use_padding_mask`, ``evaluate_actions`` skips padded steps after the LSTM::
 
+    import copy
     from sb3_contrib import RecurrentPPO
     from sb3_rirl.policies import MlpLstmPolicy, PAPER_POLICY_KWARGS
+    from sb3_rirl.recurrent import use_padding_mask
 
-    model = RecurrentPPO(MlpLstmPolicy, env, policy_kwargs=dict(PAPER_POLICY_KWARGS))
+    model = RecurrentPPO(MlpLstmPolicy, env, policy_kwargs=copy.deepcopy(PAPER_POLICY_KWARGS))
+    use_padding_mask(model)  # optional
 """
 
 from __future__ import annotations

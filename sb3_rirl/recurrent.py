@@ -1,9 +1,9 @@
 """Exact, fast LSTM processing of flattened batches of sequences.
 
 sb3-contrib's ``RecurrentActorCriticPolicy._process_sequence`` runs the LSTM one time step at a time
-whenever any episode starts inside the batch (sb3-contrib issue #113). In training that is nearly
-always the case, although the recurrent rollout buffer cuts sequences at episode starts, so resets only
-ever happen at the first step of a sequence.
+whenever any episode starts inside the batch (sb3-contrib issue #113), although in training the
+recurrent rollout buffer cuts sequences at episode starts, so resets only ever happen at the first step
+of a sequence.
 
 :func:`process_sequence` has the same signature and results, but calls the LSTM once per *stretch*
 between distinct reset time indices instead of once per time step:
@@ -16,6 +16,11 @@ between distinct reset time indices instead of once per time step:
 Both are exact: the state update at a time index without resets is a multiplication by one, so the
 outputs, final states and gradients are those of the per-time-step loop (up to float rounding of the
 batched input projection, ~1e-7).
+
+Training minibatches are padded to ``n_seq * max_len`` steps. :func:`use_padding_mask` swaps a
+RecurrentPPO's buffer for one whose minibatches are identical but whose LSTM states carry the padding mask
+(:class:`PaddedRNNStates`); the policies of :mod:`sb3_rirl.policies` then run their MLP heads on the real
+steps only, which RecurrentPPO's masked losses cannot tell apart.
 """
 
 from __future__ import annotations

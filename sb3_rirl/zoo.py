@@ -157,10 +157,43 @@ def _zoo_exp_manager() -> type:
     from rl_zoo3.exp_manager import ExperimentManager as ZooExperimentManager
 
     class ExperimentManager(ZooExperimentManager):
-        """rl-zoo3's ExperimentManager with our adversarial YAML keys translated (see module docstring)."""
+        """rl-zoo3's ExperimentManager with our adversarial YAML keys translated (see module docstring).
+
+        Store ids also get the batched ``StoreVecEnv`` (about 5x faster stepping than a DummyVecEnv of
+        single stores) with a ``VecMonitor`` writing ``monitor.csv``, when nothing asks for per-env
+        wrappers (``env_wrapper``) or ``--vec-env subproc``; set ``fast_store_envs = False`` to opt out.
+        """
+
+        fast_store_envs = True
 
         def _preprocess_hyperparams(self, hyperparams: dict[str, Any]):  # type: ignore[override]
             return super()._preprocess_hyperparams(translate_adversarial(self.algo, hyperparams))
+
+        def create_envs(self, n_envs: int, eval_env: bool = False, no_log: bool = False):  # type: ignore[override]
+            from stable_baselines3.common.vec_env import DummyVecEnv, VecFrameStack, VecMonitor
+
+            from sb3_rirl.envs import ENV_IDS, make_store_vec_env
+
+            env_id = self.env_name.gym_id
+            if not (
+                self.fast_store_envs
+                and env_id in ENV_IDS
+                and self.env_wrapper is None
+                and self.vec_env_class is DummyVecEnv
+            ):
+                return super().create_envs(n_envs, eval_env, no_log)
+            kwargs = self.eval_env_kwargs if eval_env else self.env_kwargs
+            env = make_store_vec_env(env_id, n_envs=n_envs, seed=self.seed, **kwargs)
+            log_dir = None if eval_env or no_log else self.save_path
+            if log_dir is not None:
+                os.makedirs(log_dir, exist_ok=True)
+            env = VecMonitor(env, None if log_dir is None else os.path.join(log_dir, "monitor.csv"))
+            if self.vec_env_wrapper is not None:
+                env = self.vec_env_wrapper(env)
+            env = self._maybe_normalize(env, eval_env)
+            if self.frame_stack is not None:
+                env = VecFrameStack(env, self.frame_stack)
+            return env
 
     return ExperimentManager
 

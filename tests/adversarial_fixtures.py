@@ -13,7 +13,13 @@ from sb3_rirl.demos import Demonstrations, record
 
 TINY_POLICY = {"lstm_hidden_size": 8, "net_arch": [8]}
 TINY_MLP_POLICY = {"net_arch": [8]}
-TINY_RECURRENT_D = {"lstm_hidden_size": 8, "net_arch": [8], "window_length": 8, "batch_size": 4, "n_updates": 2}
+TINY_RECURRENT_D = {
+    "lstm_hidden_size": 8,
+    "net_arch": [8],
+    "window_length": 8,
+    "batch_size": 4,
+    "n_updates": 2,
+}
 TINY_MLP_D = {"net_arch": [8], "batch_size": 16, "n_updates": 2}
 VELOCITY_MASK = np.array([1.0, 0.0, 1.0, 0.0], dtype=np.float32)
 
@@ -69,7 +75,10 @@ def make_probe(cls: type) -> type:
         def _update_info_buffer(self, infos: list[dict[str, Any]], dones: np.ndarray | None = None) -> None:
             super()._update_info_buffer(infos, dones)
             assert dones is not None
-            flags = [bool(d) and bool(info.get("TimeLimit.truncated", False)) for d, info in zip(dones, infos)]
+            flags = [
+                bool(d) and bool(info.get("TimeLimit.truncated", False))
+                for d, info in zip(dones, infos, strict=True)
+            ]
             self._truncated.append(np.array(flags))
 
         def score_rollout(self, buffer: Any) -> np.ndarray:

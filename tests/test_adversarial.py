@@ -93,7 +93,9 @@ def test_relabel_rewards_formula_and_exact_identity_at_mu_one():
 # ---------------------------------------------------------------------------------------- relabelling
 def test_bootstrap_preserved_on_truncated_steps_and_gae_recomputed(demos):
     env = cartpole_env(n_envs=2, max_episode_steps=7)
-    model = tiny_rirl(env, demos, cls=make_probe(RIRL), mu=0.25, reward_form="logit", imitation_reward_clip=None)
+    model = tiny_rirl(
+        env, demos, cls=make_probe(RIRL), mu=0.25, reward_form="logit", imitation_reward_clip=None
+    )
     model.learn(2 * 2 * N_STEPS)
     for rec in model.records:
         bootstrap = rec["before"] - rec["env"]
@@ -102,7 +104,14 @@ def test_bootstrap_preserved_on_truncated_steps_and_gae_recomputed(demos):
         assert np.all(bootstrap[rec["truncated"]] != 0.0)
         expected = 0.25 * rec["env"] + 0.75 * rec["logits"] + bootstrap
         assert np.allclose(rec["after"], expected, atol=1e-5)
-        args = (rec["values"], rec["episode_starts"], rec["last_values"], rec["last_dones"], model.gamma, model.gae_lambda)
+        args = (
+            rec["values"],
+            rec["episode_starts"],
+            rec["last_values"],
+            rec["last_dones"],
+            model.gamma,
+            model.gae_lambda,
+        )
         # the recomputed last values are those SB3 used for its own GAE ...
         adv_before, _ = gae(rec["before"], *args)
         assert np.allclose(rec["advantages_before"], adv_before, atol=1e-5)
@@ -116,7 +125,9 @@ def test_bootstrap_preserved_on_truncated_steps_and_gae_recomputed(demos):
 def test_offline_buffer_scoring_equals_stepping_d_online(demos, cls):
     env = cartpole_env(n_envs=3, max_episode_steps=9)
     if cls is RIRL:
-        model = tiny_rirl(env, demos, cls=make_probe(RIRL), discriminator_kwargs=dict(TINY_RECURRENT_D, n_updates=0))
+        model = tiny_rirl(
+            env, demos, cls=make_probe(RIRL), discriminator_kwargs=dict(TINY_RECURRENT_D, n_updates=0)
+        )
     else:
         model = make_probe(IADRL)(
             "MlpPolicy", env, demonstrations=demos, n_steps=N_STEPS, batch_size=16, n_epochs=1,
@@ -149,7 +160,7 @@ def test_discriminator_trains_and_logs_every_key(demos):
     before = [p.detach().clone() for p in model.discriminator.parameters()]
     writer = capture_logger(model)
     model.learn(2 * 2 * N_STEPS)
-    assert any(not th.equal(a, b) for a, b in zip(before, model.discriminator.parameters()))
+    assert any(not th.equal(a, b) for a, b in zip(before, model.discriminator.parameters(), strict=True))
     keys = {
         "disc/loss", "disc/expert_acc", "disc/policy_acc", "disc/expert_estimate", "disc/policy_estimate",
         "reward/env", "reward/imitation", "reward/compound", "time/disc_seconds",
@@ -173,7 +184,9 @@ def test_gradient_penalty_label_smoothing_and_accuracy_cap_run(demos):
 
 
 def test_accuracy_cap_stops_discriminator_updates(demos):
-    model = tiny_rirl(cartpole_env(), demos, discriminator_kwargs=dict(TINY_RECURRENT_D, max_accuracy=0.9, n_updates=5))
+    model = tiny_rirl(
+        cartpole_env(), demos, discriminator_kwargs=dict(TINY_RECURRENT_D, max_accuracy=0.9, n_updates=5)
+    )
     exact_loss = model._discriminator_loss
 
     def perfect_accuracy(*args):
@@ -185,7 +198,7 @@ def test_accuracy_cap_stops_discriminator_updates(demos):
     writer = capture_logger(model)
     model.learn(N_STEPS * 2)
     assert writer.records[-1]["disc/n_updates"] == 0
-    assert all(th.equal(a, b) for a, b in zip(params, model.discriminator.parameters()))
+    assert all(th.equal(a, b) for a, b in zip(params, model.discriminator.parameters(), strict=True))
 
 
 def test_expert_observations_normalised_with_the_vecnormalize_stats(demos):
@@ -237,12 +250,28 @@ def test_demonstrations_from_a_path(tmp_path, demos):
         ({"normalize_imitation_reward": "yes"}, ValueError, "normalize_imitation_reward must be a bool"),
         ({"n_demo_episodes": 0}, ValueError, "n_demo_episodes must be a positive integer"),
         ({"demonstrations": 3}, TypeError, "demonstrations must be"),
-        ({"discriminator_kwargs": {"lstm_size": 8}}, ValueError, r"unknown discriminator_kwargs key\(s\) \['lstm_size'\]"),
-        ({"discriminator_kwargs": {"lstm_hidden_size": 0}}, ValueError, "'lstm_hidden_size'\\] must be a positive"),
+        (
+            {"discriminator_kwargs": {"lstm_size": 8}},
+            ValueError,
+            r"unknown discriminator_kwargs key\(s\) \['lstm_size'\]",
+        ),
+        (
+            {"discriminator_kwargs": {"lstm_hidden_size": 0}},
+            ValueError,
+            "'lstm_hidden_size'\\] must be a positive",
+        ),
         ({"discriminator_kwargs": {"batch_size": -1}}, ValueError, "'batch_size'\\] must be a positive"),
         ({"discriminator_kwargs": {"n_updates": -1}}, ValueError, "'n_updates'\\] must be an integer >= 0"),
-        ({"discriminator_kwargs": {"window_length": 64}}, ValueError, r"window_length'\] \(64\) must be <= n_steps"),
-        ({"discriminator_kwargs": {"net_arch": [8, 0]}}, ValueError, "net_arch'\\] must be a list of positive"),
+        (
+            {"discriminator_kwargs": {"window_length": 64}},
+            ValueError,
+            r"window_length'\] \(64\) must be <= n_steps",
+        ),
+        (
+            {"discriminator_kwargs": {"net_arch": [8, 0]}},
+            ValueError,
+            "net_arch'\\] must be a list of positive",
+        ),
         ({"discriminator_kwargs": {"learning_rate": 0.0}}, ValueError, "learning_rate'\\] must be positive"),
         ({"discriminator_kwargs": {"learning_rate": "exp_3"}}, ValueError, "must look like 'lin_3e-4'"),
         ({"discriminator_kwargs": {"gradient_penalty": -1.0}}, ValueError, "gradient_penalty"),
@@ -262,7 +291,9 @@ def test_invalid_arguments_fail_at_construction(kwargs, error, match):
 
 def test_mlp_discriminator_rejects_recurrent_keys_and_gail_rejects_mu():
     env = cartpole_env()
-    with pytest.raises(ValueError, match=r"unknown discriminator_kwargs key\(s\) \['window_length'\] for the MLP"):
+    with pytest.raises(
+        ValueError, match=r"unknown discriminator_kwargs key\(s\) \['window_length'\] for the MLP"
+    ):
         IADRL("MlpPolicy", env, n_steps=N_STEPS, discriminator_kwargs={"window_length": 4})
     with pytest.raises(TypeError, match="use IADRL to set mu"):
         GAIL("MlpPolicy", env, n_steps=N_STEPS, mu=0.5)
@@ -270,8 +301,59 @@ def test_mlp_discriminator_rejects_recurrent_keys_and_gail_rejects_mu():
 
 
 def test_linear_discriminator_learning_rate_string(demos):
-    model = tiny_rirl(cartpole_env(), demos, discriminator_kwargs=dict(TINY_RECURRENT_D, learning_rate="lin_1e-3"))
+    model = tiny_rirl(
+        cartpole_env(), demos, discriminator_kwargs=dict(TINY_RECURRENT_D, learning_rate="lin_1e-3")
+    )
     writer = capture_logger(model)
     model.learn(3 * 2 * N_STEPS)
     rates = [r["disc/learning_rate"] for r in writer.records]
     assert rates[0] == pytest.approx(1e-3) and rates[-1] < rates[0]
+
+
+def test_user_callbacks_lists_and_progress_bar_still_work(demos):
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Count(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.steps = 0
+
+        def _on_step(self) -> bool:
+            self.steps += 1
+            return True
+
+    seen = []
+    count = Count()
+    model = tiny_rirl(cartpole_env(), demos)
+    model.learn(
+        2 * N_STEPS, callback=[count, lambda _locals, _globals: seen.append(1) or True], progress_bar=True
+    )
+    assert count.steps == N_STEPS and len(seen) == N_STEPS
+
+
+def test_recording_with_the_registered_expert_leaves_global_rng_alone():
+    import random
+
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from sb3_rirl.envs import make_store_vec_env
+
+    model = RIRL(
+        "MlpLstmPolicy", make_store_vec_env("RFIDStoreSmall-v0", n_envs=2, seed=0), n_demo_episodes=1,
+        n_steps=N_STEPS, policy_kwargs=TINY_POLICY, discriminator_kwargs=TINY_RECURRENT_D, seed=5,
+    )  # fmt: skip
+    states = (random.getstate(), np.random.get_state()[1].copy(), th.random.get_rng_state())  # noqa: NPY002
+    demos = model._resolve_demonstrations()
+    assert demos.n_episodes == 1 and demos.metadata["env_id"] == "RFIDStoreSmall-v0"
+    assert states[0] == random.getstate()
+    assert np.array_equal(states[1], np.random.get_state()[1])  # noqa: NPY002
+    assert th.equal(states[2], th.random.get_rng_state())
+    monitored = make_vec_env("RFIDStoreSmall-v0", n_envs=2, seed=0)  # Monitor-wrapped: its spec has a wrapper
+    again = RIRL(
+        "MlpLstmPolicy", monitored, n_demo_episodes=1,
+        n_steps=N_STEPS, policy_kwargs=TINY_POLICY, discriminator_kwargs=TINY_RECURRENT_D, seed=5,
+    )._resolve_demonstrations()  # fmt: skip
+    # the recording seed is derived from the model's (metadata differ: make_vec_env adds render_mode)
+    assert np.array_equal(again.observations, demos.observations) and np.array_equal(
+        again.actions, demos.actions
+    )

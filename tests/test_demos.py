@@ -455,3 +455,11 @@ def test_malformed_space_description_in_metadata(saved, tmp_path, bad):
     path = _rewrite(saved, tmp_path / "meta.npz", replace={"metadata": np.array(json.dumps(meta))})
     with pytest.raises(ValueError, match="meta.npz.*not a valid space description"):
         Demonstrations.load(path)
+
+
+def test_pickle_keeps_data_and_read_only_arrays():
+    import pickle
+
+    d = make_demos()
+    copy = pickle.loads(pickle.dumps(d))
+    assert copy == d and not copy.observations.flags.writeable and not copy.episode_starts.flags.writeable

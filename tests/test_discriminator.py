@@ -19,7 +19,9 @@ def test_box_actions_are_clipped_to_bounds():
 
 def test_discrete_and_multidiscrete_actions_are_one_hot():
     d = MlpDiscriminator(OBS, spaces.Discrete(3))
-    assert th.equal(d.action_features(th.tensor([[2.0], [0.0]]), (2,)), th.tensor([[0, 0, 1], [1, 0, 0]]).float())
+    assert th.equal(
+        d.action_features(th.tensor([[2.0], [0.0]]), (2,)), th.tensor([[0, 0, 1], [1, 0, 0]]).float()
+    )
     md = MlpDiscriminator(OBS, spaces.MultiDiscrete([2, 3]))
     out = md.action_features(th.tensor([[1, 2], [0, 0]]), (2,))
     assert th.equal(out, th.tensor([[0, 1, 0, 0, 1], [1, 0, 1, 0, 0]]).float())

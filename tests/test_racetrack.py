@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -27,7 +29,8 @@ def make(horizon: int = HORIZON) -> gym.Env:
     return gym.make(ENV_ID, horizon=horizon)
 
 
-def rollout(env: gym.Env, expert, steps: int, seed: int) -> tuple[list, list, list, dict]:
+def rollout(env: gym.Env, expert: Any, steps: int, seed: int) -> tuple[list, list, list, dict]:
+    """Run ``expert`` from ``reset(seed)`` for up to ``steps`` steps: observations, actions, rewards, last info."""
     obs, info = env.reset(seed=seed)
     observations, actions, rewards = [obs], [], []
     for _ in range(steps):
@@ -49,6 +52,7 @@ def test_register_is_idempotent_and_registers_the_expert() -> None:
     assert factory is not None and factory.__name__ == "make_racetrack_expert"
 
 
+@pytest.mark.filterwarnings("ignore:.*is different from the unwrapped version")
 def test_passes_gymnasium_and_sb3_check_env() -> None:
     env = make(horizon=50)
     gym_check_env(env, skip_render_check=True)
@@ -102,6 +106,20 @@ def test_expert_survives_and_drives_on_a_few_seeds() -> None:
         assert not info["crashed"] and info["on_road"]
         assert info["distance"] > 400.0  # 60 s at >= 5 m/s is >= 300 m; the expert cruises at ~10 m/s
         assert np.all(np.abs(np.asarray(actions)) <= 1.0)
+
+
+def test_expert_does_not_flip_lanes_in_traffic() -> None:
+    # Regression: with several cars, a stateless lane choice used to flip between two lanes that both had a
+    # slower car ahead, steering +-1 at the lane boundary until it left the road (this seed, step 712).
+    env = gym.make(ENV_ID, config={"other_vehicles": 4})
+    expert = get_expert(ENV_ID)(env)
+    obs, _ = env.reset(seed=4)
+    lanes = []
+    for _ in range(750):
+        obs, _, terminated, truncated, info = env.step(expert.predict(obs)[0])
+        lanes.append(env.unwrapped.vehicle.lane_index[2])
+        assert not (terminated or truncated), info
+    assert np.count_nonzero(np.diff(lanes)) <= 10
 
 
 def test_expert_and_env_are_deterministic_given_seeds() -> None:

@@ -24,7 +24,14 @@ from sb3_rirl.policies import (
     MlpLstmPolicy,
     MultiInputLstmPolicy,
 )
-from sb3_rirl.recurrent import process_sequence, reset_time_indices
+from sb3_rirl.recurrent import (
+    MaskedRecurrentDictRolloutBuffer,
+    MaskedRecurrentRolloutBuffer,
+    PaddedRNNStates,
+    process_sequence,
+    reset_time_indices,
+    use_padding_mask,
+)
 
 th.set_num_threads(1)
 
@@ -171,7 +178,10 @@ def trained_model() -> RecurrentPPO:
     return model
 
 
-def test_evaluate_actions_matches_stock_policy_on_a_buffer_batch(trained_model: RecurrentPPO) -> None:
+@pytest.mark.parametrize("with_mask", [False, True])
+def test_evaluate_actions_matches_stock_policy_on_a_buffer_batch(
+    trained_model: RecurrentPPO, with_mask: bool
+) -> None:
     policy = trained_model.policy
     stock = RecurrentActorCriticPolicy(
         policy.observation_space, policy.action_space, lambda _: 3e-4, **SMALL_POLICY
@@ -180,17 +190,98 @@ def test_evaluate_actions_matches_stock_policy_on_a_buffer_batch(trained_model: 
     set_random_seed(0)  # the buffer draws its split point from the global numpy RNG
     batch = next(trained_model.rollout_buffer.get(48))
     assert batch.episode_starts.sum() > 0  # the stock policy takes its per-time-step loop
+    mask = batch.mask > 1e-8
+    assert not mask.all()  # some padding, so the masked path is exercised
+    states = PaddedRNNStates(*batch.lstm_states, mask=mask) if with_mask else batch.lstm_states
     actions = batch.actions.long().flatten()
+    head_rows: list[int] = []
+    hook = policy.mlp_extractor.policy_net.register_forward_hook(
+        lambda module, args, output: head_rows.append(args[0].shape[0])
+    )
     results = []
-    for pol in (policy, stock):
+    for pol, pol_states in ((policy, states), (stock, batch.lstm_states)):
         values, log_prob, entropy = pol.evaluate_actions(
-            batch.observations, actions, batch.lstm_states, batch.episode_starts
+            batch.observations, actions, pol_states, batch.episode_starts
         )
-        loss = values.sum() + log_prob.sum() + entropy.sum()
+        values, log_prob, entropy = values.flatten()[mask], log_prob[mask], entropy[mask]
+        loss = (values**2).mean() + log_prob.mean() - 0.1 * entropy.mean()  # a PPO-like masked loss
         grads = th.autograd.grad(loss, list(pol.parameters()), allow_unused=True)
         results.append([values, log_prob, entropy] + [g for g in grads if g is not None])
+    hook.remove()
+    assert head_rows == [int(mask.sum()) if with_mask else mask.numel()]  # padded steps skipped or not
     for a, e in zip(*results, strict=True):
         th.testing.assert_close(a, e, atol=TOL, rtol=TOL)
+
+
+def test_masked_buffer_yields_the_stock_minibatches_with_the_mask_attached(
+    trained_model: RecurrentPPO,
+) -> None:
+    stock_buffer = trained_model.rollout_buffer
+    masked = MaskedRecurrentRolloutBuffer.__new__(MaskedRecurrentRolloutBuffer)
+    masked.__dict__.update(stock_buffer.__dict__)  # same (already flattened) data
+    set_random_seed(3)
+    expected = list(stock_buffer.get(40))
+    set_random_seed(3)
+    actual = list(masked.get(40))
+    assert len(actual) == len(expected) > 1
+    for a, e in zip(actual, expected, strict=True):
+        assert isinstance(a.lstm_states, PaddedRNNStates)
+        th.testing.assert_close(a.lstm_states.mask, e.mask > 1e-8)
+        for field in (
+            "observations",
+            "actions",
+            "old_values",
+            "advantages",
+            "returns",
+            "episode_starts",
+            "mask",
+        ):
+            assert th.equal(getattr(a, field), getattr(e, field)), field
+        for ours, theirs in zip(
+            (*a.lstm_states.pi, *a.lstm_states.vf), (*e.lstm_states.pi, *e.lstm_states.vf), strict=True
+        ):
+            assert th.equal(ours, theirs)
+
+
+@pytest.mark.parametrize("env_id", ["CartPoleNoVel-v1", "PendulumNoVel-v1"])
+def test_training_with_fast_policy_and_padding_mask_matches_stock_recurrent_ppo(env_id: str) -> None:
+    initial, trained = [], []
+    for policy_class, masked in [(RecurrentActorCriticPolicy, False), (MlpLstmPolicy, True)]:
+        env = make_vec_env(env_id, n_envs=2, seed=0)
+        model = RecurrentPPO(
+            policy_class, env, n_steps=64, batch_size=48, n_epochs=2, policy_kwargs=SMALL_POLICY, seed=0
+        )
+        if masked:
+            use_padding_mask(model)
+            assert isinstance(model.rollout_buffer, MaskedRecurrentRolloutBuffer)
+        initial.append(th.nn.utils.parameters_to_vector(model.policy.parameters()).detach().clone())
+        model.learn(256)
+        trained.append(th.nn.utils.parameters_to_vector(model.policy.parameters()).detach())
+    assert th.equal(initial[0], initial[1])
+    assert (trained[0] - initial[0]).abs().max() > 1e-3  # training moved the weights
+    th.testing.assert_close(trained[1], trained[0], atol=1e-5, rtol=1e-5)
+
+
+def test_use_padding_mask_picks_the_dict_buffer_and_rejects_other_buffers() -> None:
+    env = make_vec_env(lambda: gym.wrappers.FlattenObservation(gym.make("CartPole-v1")), n_envs=1)
+    dict_env = make_vec_env(
+        lambda: gym.wrappers.TransformObservation(
+            gym.make("CartPole-v1"),
+            lambda obs: {"x": obs},
+            gym.spaces.Dict({"x": gym.make("CartPole-v1").observation_space}),
+        ),
+        n_envs=1,
+    )
+    model = RecurrentPPO(
+        MultiInputLstmPolicy, dict_env, n_steps=16, batch_size=16, policy_kwargs=SMALL_POLICY
+    )
+    use_padding_mask(model)
+    assert isinstance(model.rollout_buffer, MaskedRecurrentDictRolloutBuffer)
+    model.learn(32)  # masked training on Dict observations runs
+    ppo = RecurrentPPO(MlpLstmPolicy, env, n_steps=16, policy_kwargs=SMALL_POLICY)
+    ppo.rollout_buffer = object()
+    with pytest.raises(TypeError, match="needs a recurrent rollout buffer, got object"):
+        use_padding_mask(ppo)
 
 
 def test_save_load_round_trip_keeps_predictions(trained_model: RecurrentPPO, tmp_path) -> None:

@@ -49,11 +49,20 @@ def test_algos_registry():
 def test_default_sizes_follow_the_paper(demos):
     model = RIRL("MlpLstmPolicy", cartpole_env(), demonstrations=demos)
     assert model.policy.lstm_actor.hidden_size == 128
-    assert [m.out_features for m in model.policy.mlp_extractor.policy_net if isinstance(m, th.nn.Linear)] == [512] * 3
+    assert [m.out_features for m in model.policy.mlp_extractor.policy_net if isinstance(m, th.nn.Linear)] == [
+        512
+    ] * 3
     assert model.discriminator.lstm.hidden_size == 128
     assert [m.out_features for m in model.discriminator.head if isinstance(m, th.nn.Linear)] == [128, 128, 1]
+    assert model._disc_config.window_length == 32 and model._disc_config.batch_size == 16
+    short = RIRL(
+        "MlpLstmPolicy", cartpole_env(), demonstrations=demos, n_steps=N_STEPS, policy_kwargs=TINY_POLICY
+    )
+    assert short._disc_config.window_length == N_STEPS  # the default window fits the rollout
     iadrl = IADRL("MlpPolicy", cartpole_env(), demonstrations=demos)
-    assert [m.out_features for m in iadrl.policy.mlp_extractor.value_net if isinstance(m, th.nn.Linear)] == [512] * 3
+    assert [m.out_features for m in iadrl.policy.mlp_extractor.value_net if isinstance(m, th.nn.Linear)] == [
+        512
+    ] * 3
 
 
 def test_rirl_with_mu_one_is_exactly_recurrent_ppo(demos):
@@ -70,8 +79,12 @@ def test_rirl_with_mu_one_is_exactly_recurrent_ppo(demos):
     )  # fmt: skip
     ppo.learn(3 * 2 * N_STEPS)
     assert params_equal(rirl.policy, ppo.policy)
-    assert not params_equal(ppo.policy, RecurrentPPO(MlpLstmPolicy, cartpole_env(), policy_kwargs=TINY_POLICY, **PPO_ARGS).policy)
-    assert any(not th.equal(a, b) for a, b in zip(d_init, rirl.discriminator.parameters())), "D must still train"
+    assert not params_equal(
+        ppo.policy, RecurrentPPO(MlpLstmPolicy, cartpole_env(), policy_kwargs=TINY_POLICY, **PPO_ARGS).policy
+    )
+    assert any(not th.equal(a, b) for a, b in zip(d_init, rirl.discriminator.parameters(), strict=True)), (
+        "D must still train"
+    )
 
 
 def test_iadrl_with_mu_one_is_exactly_ppo(demos):
@@ -100,16 +113,26 @@ def test_save_load_round_trip_and_resume(tmp_path, demos):
     assert "demonstrations" not in data and "_demonstrations" not in data and "_disc_state" not in data
 
     loaded = RIRL.load(path, env=cartpole_env(), demonstrations=demos)
-    assert (loaded.mu, loaded.reward_form, loaded.discriminator_kwargs) == (0.5, "neg_log_1m_d", TINY_RECURRENT_D)
-    assert params_equal(loaded.policy, model.policy) and params_equal(loaded.discriminator, model.discriminator)
-    assert loaded.discriminator.optimizer.state_dict()["state"][0]["step"] == model.discriminator.optimizer.state_dict()["state"][0]["step"]
+    assert (loaded.mu, loaded.reward_form, loaded.discriminator_kwargs) == (
+        0.5,
+        "neg_log_1m_d",
+        TINY_RECURRENT_D,
+    )
+    assert params_equal(loaded.policy, model.policy) and params_equal(
+        loaded.discriminator, model.discriminator
+    )
+    assert (
+        loaded.discriminator.optimizer.state_dict()["state"][0]["step"]
+        == model.discriminator.optimizer.state_dict()["state"][0]["step"]
+    )
     assert loaded._imitation_reward_rms.count == model._imitation_reward_rms.count
+    assert loaded._disc_rng.bit_generator.state == model._disc_rng.bit_generator.state
 
-    obs = np.stack([cartpole_env().reset() for _ in range(1)])[0]
+    obs = cartpole_env().reset()
     starts = np.ones(2, dtype=bool)
     a1, s1 = model.predict(obs, episode_start=starts, deterministic=True)
     a2, s2 = loaded.predict(obs, episode_start=starts, deterministic=True)
-    assert np.array_equal(a1, a2) and all(np.array_equal(x, y) for x, y in zip(s1, s2))
+    assert np.array_equal(a1, a2) and all(np.array_equal(x, y) for x, y in zip(s1, s2, strict=True))
     steps = demos.episode(0)
     assert np.array_equal(
         model.discriminator_logits(steps["observations"], steps["actions"]),
@@ -117,6 +140,13 @@ def test_save_load_round_trip_and_resume(tmp_path, demos):
     )
     loaded.learn(2 * N_STEPS, reset_num_timesteps=False)
     assert loaded.num_timesteps == model.num_timesteps + 2 * N_STEPS
+    # another number of envs: D's state is rebuilt for it (it is not part of the file)
+    wider = RIRL.load(path, env=cartpole_env(n_envs=3), demonstrations=demos)
+    assert wider._disc_state[0].shape[1] == 3
+    wider.learn(3 * N_STEPS)
+    # without an env: prediction only
+    a3, _ = RIRL.load(path).predict(obs, episode_start=starts, deterministic=True)
+    assert np.array_equal(a1, a3)
 
 
 def test_demonstrations_path_survives_save_and_load(tmp_path, demos):
@@ -136,6 +166,14 @@ def test_loading_a_rirl_file_with_recurrent_ppo_fails_clearly(tmp_path, demos):
     model.save(tmp_path / "rirl.zip")
     with pytest.raises(ValueError, match="Key discriminator is an invalid object name"):
         RecurrentPPO.load(tmp_path / "rirl.zip")
+
+
+def test_loading_a_recurrent_ppo_file_with_rirl_fails_clearly(tmp_path):
+    RecurrentPPO(MlpLstmPolicy, cartpole_env(), policy_kwargs=TINY_POLICY, **PPO_ARGS).save(
+        tmp_path / "ppo.zip"
+    )
+    with pytest.raises(ValueError, match="Names of parameters do not match.*discriminator"):
+        RIRL.load(tmp_path / "ppo.zip")
 
 
 def test_box_actions_with_gsde_on_pendulum():
@@ -175,7 +213,9 @@ class DictMultiDiscreteEnv(gym.Env):
 
 def test_dict_observations_and_multidiscrete_actions():
     gym.register("DictMultiDiscrete-v0", entry_point=DictMultiDiscreteEnv)
-    demos = record("DictMultiDiscrete-v0", expert=lambda obs: np.array([obs["target"], 1]), n_episodes=2, seed=0)
+    demos = record(
+        "DictMultiDiscrete-v0", expert=lambda obs: np.array([obs["target"], 1]), n_episodes=2, seed=0
+    )
     assert isinstance(demos, Demonstrations)
     env = make_vec_env("DictMultiDiscrete-v0", n_envs=2, seed=0)
     model = RIRL("MultiInputLstmPolicy", env, demonstrations=demos, policy_kwargs=TINY_POLICY,

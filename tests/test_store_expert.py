@@ -182,16 +182,24 @@ def test_batched_vec_envs_match_single_env_experts() -> None:
         np.testing.assert_array_equal(single, vec_actions[: len(single), i])
 
 
-def test_episode_start_flag_resets_the_plan() -> None:
+def test_new_episodes_reset_the_plan() -> None:
+    """The plan is dropped on episode_start and when the snapshot's step counter goes back."""
     env = gym.make("RFIDStoreSmall-v0")
     expert = make_store_expert(env)
+    controller = expert.controllers[0]
     obs, _ = env.reset(seed=3)
     for _ in range(30):
         obs, *_ = env.step(expert.predict(obs)[0])
-    controller = expert.controllers[0]
-    assert controller.state.last_step == 29
+    state = controller.state
+    expert.predict(obs, episode_start=np.array([False]))
+    assert controller.state is state and state.last_step == 30
     expert.predict(obs, episode_start=np.array([True]))
-    assert controller.state.last_step == 30 and controller.state.target is not None
+    assert controller.state is not state and controller.state.target is not None
+    state = controller.state
+    obs, _ = env.reset(seed=3)  # same layout, step counter back to 0, no flag
+    action, _ = expert.predict(obs)
+    assert controller.state is not state and controller.state.last_step == 0
+    np.testing.assert_array_equal(action, make_store_expert(env).predict(obs)[0])
     with pytest.raises(ValueError, match="episode_start has 2 entries"):
         expert.predict(obs, episode_start=np.array([True, False]))
 

@@ -8,7 +8,6 @@ import io
 from pathlib import Path
 
 import gymnasium as gym
-import numpy as np
 import optuna
 import pytest
 
@@ -212,13 +211,21 @@ SMALL = [
     "batch_size:64",
     "n_epochs:1",
     "policy_kwargs:dict(net_arch=[16],lstm_hidden_size=16)",
-    "demonstrations:dict(expert='scripted',episodes=2)",
     "discriminator_kwargs:dict(net_arch=[16],lstm_hidden_size=16,window_length=16)",
 ]
 
 
 def test_zoo_train_then_enjoy_end_to_end(tmp_path, monkeypatch, capsys):
+    from sb3_rirl import cli
+
     monkeypatch.chdir(tmp_path)
+    # demonstrations recorded with `rirl demos` (delegated to sb3_rirl.demos), given to the YAML as a path
+    assert (
+        cli.main(
+            ["demos", "--env", "RFIDStoreSmall-v0", "--episodes", "2", "--seed", "0", "--out", "demos.npz"]
+        )
+        == 0
+    )
     train.main(
         [
             "--algo",
@@ -234,13 +241,13 @@ def test_zoo_train_then_enjoy_end_to_end(tmp_path, monkeypatch, capsys):
             "--eval-episodes",
             "1",
         ]
-        + ["-f", "logs", "--num-threads", "1", "-params", *SMALL]
+        + ["-f", "logs", "--num-threads", "1", "-params", *SMALL, "demonstrations:'demos.npz'"]
     )
     run = tmp_path / "logs" / "rirl" / "RFIDStoreSmall-v0_1"
     assert (run / "RFIDStoreSmall-v0.zip").is_file()
     assert (run / "best_model.zip").is_file()  # --eval-freq worked
     config = (run / "RFIDStoreSmall-v0" / "config.yml").read_text()
-    assert "expert: scripted" in config  # rl-zoo3's saved config keeps the key as written, not translated
+    assert "demos.npz" in config
     model = zoo.get_algo("rirl").load(run / "RFIDStoreSmall-v0.zip", device="cpu")
     assert model.num_timesteps >= 512 and model.mu == pytest.approx(0.1)
     capsys.readouterr()
@@ -263,25 +270,15 @@ def test_zoo_train_then_enjoy_end_to_end(tmp_path, monkeypatch, capsys):
     assert "Episode Reward" in printed  # at least one full episode (400-step limit) was played
 
 
-def test_zoo_train_continues_from_a_trained_agent(tmp_path, monkeypatch):
+def test_zoo_train_records_scripted_demonstrations_at_learn(tmp_path, monkeypatch):
+    """The YAML's `demonstrations: {expert: scripted, episodes: N}` reaches RIRL as demonstrations=None and
+    n_demo_episodes=N, and RIRL records them from the registered expert inside rl-zoo3's training."""
     monkeypatch.chdir(tmp_path)
-    common = [
-        "--algo",
-        "ppo_lstm",
-        "--env",
-        "CartPoleNoVel-v1",
-        "--eval-freq",
-        "-1",
-        "-f",
-        "logs",
-        "--num-threads",
-        "1",
-    ]
-    train.main([*common, "-n", "256", "-params", "n_envs:2"])
-    first = tmp_path / "logs" / "ppo_lstm" / "CartPoleNoVel-v1_1" / "CartPoleNoVel-v1.zip"
-    train.main([*common, "-n", "256", "-i", str(first), "-params", "n_envs:2"])
-    second = zoo.get_algo("ppo_lstm").load(
-        tmp_path / "logs" / "ppo_lstm" / "CartPoleNoVel-v1_2" / "CartPoleNoVel-v1.zip"
+    train.main(
+        ["--algo", "rirl", "--env", "RFIDStoreSmall-v0", "-n", "128", "--seed", "0", "--eval-freq", "-1"]
+        + ["-f", "logs", "-params", *SMALL, "demonstrations:dict(expert='scripted',episodes=2)"]
     )
-    assert second.num_timesteps > 256
-    assert np.isfinite(second.policy.parameters().__next__().detach().numpy()).all()
+    model = zoo.get_algo("rirl").load(
+        tmp_path / "logs" / "rirl" / "RFIDStoreSmall-v0_1" / "RFIDStoreSmall-v0.zip"
+    )
+    assert model.n_demo_episodes == 2

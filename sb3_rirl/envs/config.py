@@ -121,7 +121,7 @@ class StoreConfig:
             )
         if not 0.0 < self.read_p_max <= 1.0:
             raise ValueError(f"StoreConfig.read_p_max must be in (0, 1], got {self.read_p_max}")
-        if self.obstacle_max_side + 2 * self.clearance >= self.room_size:
+        if self.n_obstacles and self.obstacle_max_side + 2 * self.clearance >= self.room_size:
             raise ValueError(
                 f"StoreConfig.room_size ({self.room_size}) is too small for obstacle_max_side "
                 f"({self.obstacle_max_side}) plus clearance ({self.clearance}) on both sides"

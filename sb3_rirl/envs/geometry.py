@@ -143,14 +143,17 @@ def discs_hit_discs(
     ox: np.ndarray,
     oy: np.ndarray,
     min_distance: float,
-    exclude_self: bool = False,
+    consider: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Whether discs at (B, P) come closer than ``min_distance`` to any of the discs (B, Q) (centre distance)."""
+    """Whether discs at (B, P) come closer than ``min_distance`` to any of the discs (B, Q) (centre distance).
+
+    ``consider`` (P, Q) bool: the pairs to test (False = ignore, e.g. a disc against itself).
+    """
     if ox.shape[-1] == 0 or x.shape[-1] == 0:
         return np.zeros(x.shape, dtype=bool)
     ddx = x[:, :, None] - ox[:, None, :]
     ddy = y[:, :, None] - oy[:, None, :]
     close = ddx * ddx + ddy * ddy < min_distance * min_distance
-    if exclude_self:
-        close &= ~np.eye(x.shape[1], ox.shape[1], dtype=bool)[None]
+    if consider is not None:
+        close &= consider
     return close.any(axis=2)

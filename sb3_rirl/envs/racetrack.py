@@ -128,7 +128,7 @@ class TrackFrame:
         return (s_to - s_from + self.length / 2) % self.length - self.length / 2
 
 
-class _TrackFrameCache:
+class TrackFrameCache:
     """The :class:`TrackFrame` of an env's current road (rebuilt when a reset builds a new network)."""
 
     def __init__(self) -> None:
@@ -181,7 +181,7 @@ class VelocityFreeObservation(gym.ObservationWrapper):
         self.cells = int(env.unwrapped.observation_type.cells)
         size = self.cells + len(EGO_FEATURES)
         self.observation_space = spaces.Box(-1.0, 1.0, shape=(size,), dtype=np.float32)
-        self._frames = _TrackFrameCache()
+        self._frames = TrackFrameCache()
 
     def observation(self, observation: np.ndarray) -> np.ndarray:
         base = self.env.unwrapped
@@ -200,7 +200,7 @@ class RacetrackEpisode(TimeLimit):
 
     def __init__(self, env: gym.Env, max_episode_steps: int) -> None:
         super().__init__(env, max_episode_steps)
-        self._frames = _TrackFrameCache()
+        self._frames = TrackFrameCache()
         self._s = 0.0
         self.distance = 0.0
 
@@ -291,6 +291,7 @@ __all__ = [
     "RACETRACK_CONFIG",
     "RacetrackEpisode",
     "TrackFrame",
+    "TrackFrameCache",
     "VelocityFreeObservation",
     "ego_features",
     "make_racetrack_env",

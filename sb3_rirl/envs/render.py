@@ -8,6 +8,7 @@ driver is selected first, so it never crashes headless. pygame is imported lazil
 from __future__ import annotations
 
 import os
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -35,18 +36,21 @@ def _pygame() -> Any:
     return pygame
 
 
+TRAIL_LENGTH = 5000  # robot positions kept for the trail
+
+
 class StoreRenderer:
     """Draws store ``i`` of a :class:`StoreWorld`; keeps the robot's trail (reset with :meth:`reset`)."""
 
     def __init__(self, size: int = 600) -> None:
         self.size = int(size)
-        self.trail: list[tuple[float, float]] = []
+        self.trail: deque[tuple[float, float]] = deque(maxlen=TRAIL_LENGTH)
         self._window: Any = None
         self._clock: Any = None
         self._font: Any = None
 
     def reset(self) -> None:
-        self.trail = []
+        self.trail.clear()
 
     def record(self, world: StoreWorld, i: int) -> None:
         """Remember the current robot position for the trail."""
@@ -56,7 +60,7 @@ class StoreRenderer:
         """An (H, W, 3) uint8 top-down image of store ``i``."""
         surface = self._draw(world, i)
         pygame = _pygame()
-        return np.ascontiguousarray(np.transpose(pygame.surfarray.pixels3d(surface), (1, 0, 2)))
+        return np.ascontiguousarray(np.transpose(pygame.surfarray.array3d(surface), (1, 0, 2)))
 
     def show(self, world: StoreWorld, i: int, fps: int) -> None:
         """Draw store ``i`` into the ``human`` window."""

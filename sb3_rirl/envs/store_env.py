@@ -46,7 +46,8 @@ class StoreEnv(gym.Env):
         self.world = StoreWorld(self.config, 1)
         self.observation_space = self.world.observation_space
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
-        self._renderer: StoreRenderer | None = None
+        # created up front so that the trail covers the whole episode
+        self._renderer = StoreRenderer(self.config.render_size) if render_mode is not None else None
         self._started = False
 
     @property

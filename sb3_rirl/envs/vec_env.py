@@ -50,7 +50,9 @@ class StoreVecEnv(VecEnv):
         self._overrides = dict(overrides)
         self._spec = self._make_spec()
         self._rngs: list[np.random.Generator | None] = [None] * n_envs
-        self._renderers: list[StoreRenderer | None] = [None] * n_envs
+        self._renderers: list[StoreRenderer | None] = [
+            StoreRenderer(self.config.render_size) if render_mode is not None else None for _ in range(n_envs)
+        ]
         self._actions: np.ndarray | None = None
         self._started = False
         self._ep_return = np.zeros(n_envs)
@@ -103,9 +105,7 @@ class StoreVecEnv(VecEnv):
         self._ep_len += 1
         obs = self.world.observe()
         dones = terminated | truncated
-        infos = self.world.infos()
-        for info, limit in zip(infos, (truncated & ~terminated).tolist(), strict=True):
-            info["TimeLimit.truncated"] = limit
+        infos = self.world.infos(time_limit=truncated & ~terminated)
         done_idx = np.flatnonzero(dones)
         for i in done_idx.tolist():
             infos[i]["terminal_observation"] = obs[i].copy()
@@ -117,11 +117,12 @@ class StoreVecEnv(VecEnv):
             self._reset_one(i)
         if len(done_idx):
             obs[done_idx] = self.world.observe(done_idx)
-        for i, renderer in enumerate(self._renderers):
-            if renderer is not None and not dones[i]:
-                renderer.record(self.world, i)
-        if self.render_mode == "human":
-            self._show(0)
+        if self.render_mode is not None:
+            for i, renderer in enumerate(self._renderers):
+                if renderer is not None and not dones[i]:
+                    renderer.record(self.world, i)
+            if self.render_mode == "human":
+                self._show(0)
         return obs, rewards.astype(np.float32), dones, infos
 
     def close(self) -> None:

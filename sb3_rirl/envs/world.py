@@ -161,6 +161,7 @@ class StoreWorld:
         self.tag_x, self.tag_y = z((B, N)), z((B, N))
         self.shop_x, self.shop_y = z((B, S)), z((B, S))
         self.goal_x, self.goal_y, self.shop_speed = z((B, S)), z((B, S)), z((B, S))
+        self._not_self = ~np.tile(np.eye(S, dtype=bool), (1, 2))  # (S, 2S): a shopper vs the others, twice
         self.x, self.y, self.theta = z(B), z(B), z(B)
         self.cos_t, self.sin_t = np.ones(B), z(B)  # cos/sin of theta, cached
         self.x0, self.y0, self.theta0 = z(B), z(B), z(B)
@@ -262,12 +263,15 @@ class StoreWorld:
         )  # fmt: skip
         blocked |= geometry.discs_hit_discs(nx, ny, self.x[:, None], self.y[:, None], r + c.robot_radius)
         # against the others' current and proposed positions: the result never overlaps whoever moves
-        blocked |= geometry.discs_hit_discs(nx, ny, self.shop_x, self.shop_y, 2 * r, exclude_self=True)
-        blocked |= geometry.discs_hit_discs(nx, ny, nx, ny, 2 * r, exclude_self=True)
+        S = c.n_shoppers
+        both_x, both_y = np.concatenate([self.shop_x, nx], axis=1), np.concatenate([self.shop_y, ny], axis=1)
+        blocked |= geometry.discs_hit_discs(nx, ny, both_x, both_y, 2 * r, consider=self._not_self)
         self.shop_x = np.where(blocked, self.shop_x, nx)
         self.shop_y = np.where(blocked, self.shop_y, ny)
         renew = arrive | blocked
-        S = c.n_shoppers
+        if not renew.any():
+            return
+        # counter-based draws: skipping them on quiet steps does not shift any stream
         counter = (self.steps * (self.n_tags + 3 * S) + self.n_tags)[:, None] + np.arange(3 * S)[None, :]
         u = hash_uniform(self.key[:, None], counter.astype(np.uint64))
         span = c.room_size - 2 * r
@@ -302,7 +306,8 @@ class StoreWorld:
     def _lidar(self, idx: np.ndarray | None) -> None:
         """Cast the rays of the stores ``idx`` (all when ``None``) and cache distances and classes.
 
-        Objects that no ray can hit within ``lidar_range`` are culled first (exact: the result is clipped).
+        When at least ``_CULL_MIN_ROWS`` stores are cast, objects that no ray can hit within ``lidar_range``
+        are culled first; this is exact (hits beyond the range are clipped anyway).
         """
         c = self.config
         sel = slice(None) if idx is None else idx
@@ -313,32 +318,37 @@ class StoreWorld:
         cls = np.zeros(t.shape, dtype=np.int64)  # index into LIDAR_CLASSES
         reach = c.lidar_range
         cull = t.shape[0] >= _CULL_MIN_ROWS
-        for k, (ox, oy, radius) in (
-            (1, (self.rack_x, self.rack_y, c.rack_radius)),
-            (3, (self.shop_x, self.shop_y, c.shopper_radius)),
-        ):
+        circles = (
+            (1, self.rack_x, self.rack_y, c.rack_radius),
+            (3, self.shop_x, self.shop_y, c.shopper_radius),
+        )
+        for k, ox, oy, radius in circles:
             if ox.shape[1] == 0:
                 continue
             cx, cy = ox[sel], oy[sel]
-            near = geometry.nearest(
-                np.square(cx - px[:, None]) + np.square(cy - py[:, None]), (reach + radius) ** 2
-            )
-            if near is None:
-                continue
-            tk = geometry.ray_circles(
-                px, py, dx, dy, np.take_along_axis(cx, near, 1), np.take_along_axis(cy, near, 1), radius
-            )
+            if cull:
+                near = geometry.nearest(
+                    np.square(cx - px[:, None]) + np.square(cy - py[:, None]), (reach + radius) ** 2
+                )
+                if near is None:
+                    continue
+                cx, cy = np.take_along_axis(cx, near, 1), np.take_along_axis(cy, near, 1)
+            tk = geometry.ray_circles(px, py, dx, dy, cx, cy, radius)
             closer = tk < t
             t = np.where(closer, tk, t)
             cls[closer] = k
         if c.n_obstacles:
-            box = (self.box_lox[sel], self.box_loy[sel], self.box_hix[sel], self.box_hiy[sel])
-            near = None
+            box: tuple[np.ndarray, ...] = (
+                self.box_lox[sel],
+                self.box_loy[sel],
+                self.box_hix[sel],
+                self.box_hiy[sel],
+            )
             if cull:
                 d2 = geometry.point_box_sq_distance(px[:, None], py[:, None], *box)[:, 0, :]
                 near = geometry.nearest(d2, reach * reach)
-                box = box if near is None else tuple(np.take_along_axis(b, near, 1) for b in box)
-            if near is not None or not cull:
+                box = () if near is None else tuple(np.take_along_axis(b, near, 1) for b in box)
+            if box:
                 tk = geometry.ray_boxes(px, py, ix, iy, *box)
                 closer = tk < t
                 t = np.where(closer, tk, t)
@@ -376,12 +386,12 @@ class StoreWorld:
             out[:, o + 5] = self.omega[sel] / c.phi_max
         return out
 
-    def infos(self) -> list[dict[str, Any]]:
-        """The per-store info dicts (keys INFO_KEYS)."""
+    def infos(self, time_limit: np.ndarray | None = None) -> list[dict[str, Any]]:
+        """The per-store info dicts (keys INFO_KEYS), plus SB3's ``TimeLimit.truncated`` if ``time_limit`` is given."""
         total = self.n_tags
         n_read = self.n_read.tolist()
         collisions = self.collisions.tolist()
-        return [
+        infos = [
             {
                 "tags_read": r,
                 "tags_total": total,
@@ -391,6 +401,10 @@ class StoreWorld:
             }
             for r, k in zip(n_read, collisions, strict=True)
         ]
+        if time_limit is not None:
+            for info, limit in zip(infos, time_limit.tolist(), strict=True):
+                info["TimeLimit.truncated"] = limit
+        return infos
 
     def info(self, i: int) -> dict[str, Any]:
         """The info dict of store ``i``."""

@@ -152,11 +152,12 @@ def dijkstra_to_goal(
     heap: list[tuple[float, int]] = [(0.0, source)]
     inf = math.inf
     source_cost = cost[source] if math.isfinite(cost[source]) else 10.0
+    is_goal = goal.__getitem__ if isinstance(goal, bytearray) else goal.__contains__
     while heap:
         d, i = heapq.heappop(heap)
         if d > dist.get(i, inf):
             continue
-        if goal[i] if isinstance(goal, bytearray) else i in goal:
+        if is_goal(i):
             path = [i]
             while i in prev:
                 i = prev[i]

@@ -4,7 +4,7 @@ Lateral: :meth:`ControlledVehicle.steering_control` (lateral P -> heading refere
 -> heading P -> slip angle -> steering) towards the centre of the chosen lane. Longitudinal: the minimum of
 :meth:`ControlledVehicle.speed_control` (P control to a cruise speed) and, for each car ahead in the current
 or target lane, :meth:`IDMVehicle.acceleration` (IDM gap keeping). Lane choice: stay in the closest lane, or
-move to the neighbouring lane to overtake a slower car ahead when that lane is clear. The laws are evaluated
+move to the neighbouring lane to overtake a slower car ahead when that lane is clear and freer. The laws are evaluated
 on the ego's live state (privileged: ``env.unwrapped.vehicle`` and ``road``) through :class:`_EgoView`, with
 distances measured along the track by :class:`~sb3_rirl.envs.racetrack.TrackFrame`.
 """
@@ -20,7 +20,7 @@ import numpy as np
 from highway_env.vehicle.behavior import IDMVehicle
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_rirl.envs.racetrack import TrackFrame, _TrackFrameCache
+from sb3_rirl.envs.racetrack import TrackFrame, TrackFrameCache
 
 
 @dataclass(frozen=True)
@@ -32,7 +32,9 @@ class RacetrackExpertParams:
     :param overtake_distance: bumper-to-bumper gap below which a slower car ahead is passed.
     :param overtake_speed_margin: the car ahead must be at least this much slower than ``cruise_speed``.
     :param clear_ahead: the target lane must have no car up to this far ahead (centre to centre) ...
-    :param clear_behind: ... and this far behind.
+    :param clear_behind: ... and this far behind ...
+    :param overtake_gain: ... and its nearest car ahead must be at least this much farther than the current
+        lane's (so the choice cannot flip back and forth between two lanes that both have a car ahead).
     :param lane_overlap: a car occupies lane ``k`` when its centre is within this distance of lane ``k``'s
         centre line (half a lane + half a car + margin).
     """
@@ -43,10 +45,18 @@ class RacetrackExpertParams:
     overtake_speed_margin: float = 0.5
     clear_ahead: float = 25.0
     clear_behind: float = 20.0
+    overtake_gain: float = 20.0
     lane_overlap: float = 3.75
 
     def __post_init__(self) -> None:
-        for name in ("cruise_speed", "overtake_distance", "clear_ahead", "clear_behind", "lane_overlap"):
+        for name in (
+            "cruise_speed",
+            "overtake_distance",
+            "clear_ahead",
+            "clear_behind",
+            "overtake_gain",
+            "lane_overlap",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
@@ -82,7 +92,7 @@ class RacetrackController:
 
     def __init__(self, params: RacetrackExpertParams | None = None) -> None:
         self.params = params or RacetrackExpertParams()
-        self._frames = _TrackFrameCache()
+        self._frames = TrackFrameCache()
 
     def act(self, base_env: Any) -> np.ndarray:
         """``[acceleration, steering]`` in [-1, 1] for the unwrapped highway-env ``base_env``."""
@@ -112,9 +122,11 @@ class RacetrackController:
             and lead[1].speed < p.cruise_speed - p.overtake_speed_margin
         ):
             for other_lane in (lane - 1, lane + 1):
-                if 0 <= other_lane < len(frame.lane_centres) and all(
-                    not (-p.clear_behind < gap < p.clear_ahead) for gap, _ in occupants(other_lane)
-                ):
+                if not 0 <= other_lane < len(frame.lane_centres):
+                    continue
+                blocked = any(-p.clear_behind < gap < p.clear_ahead for gap, _ in occupants(other_lane))
+                other_lead = leader(other_lane)
+                if not blocked and (other_lead is None or other_lead[0] > lead[0] + p.overtake_gain):
                     target = other_lane
                     break
 

@@ -1,0 +1,166 @@
+"""`rirl compare` / `rirl plot` on a tiny budget: every artefact, resume without retraining, plot from CSVs."""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+
+import pytest
+
+from sb3_rirl import cli, compare
+
+ENV = "RFIDStoreSmall-v0"
+TINY = [
+    "n_envs:2",
+    "n_steps:64",
+    "batch_size:64",
+    "n_epochs:1",
+    "policy_kwargs:dict(net_arch=[16])",
+    "discriminator_kwargs:dict(net_arch=[16],window_length=16)",
+]
+ARGS = [
+    "--env",
+    ENV,
+    "--algos",
+    "ppo",
+    "rirl",
+    "--seeds",
+    "2",
+    "--timesteps",
+    "256",
+    "--eval-episodes",
+    "3",
+    "-q",
+]
+
+
+def _mtimes(out):
+    return {p: p.stat().st_mtime_ns for p in (out / "runs").rglob("done.json")}
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """TINY plus demonstrations recorded with `rirl demos` (the same for every run)."""
+    path = tmp_path_factory.mktemp("demos") / "small.npz"
+    assert cli.main(["demos", "--env", ENV, "--episodes", "2", "--seed", "0", "--out", str(path)]) == 0
+    return [*TINY, f"demonstrations:{str(path)!r}"]
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory, tiny):
+    out = tmp_path_factory.mktemp("cmp")
+    assert cli.main(["compare", *ARGS, "--out", str(out), "--jobs", "2", "-params", *tiny]) == 0
+    return out
+
+
+def test_compare_writes_every_artefact(finished):
+    out = finished
+    for name in (
+        *compare.FIGURES,
+        compare.TABLE,
+        "training.csv",
+        "evaluation.csv",
+        "runs.csv",
+        "compare.json",
+    ):
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    for algo in ("ppo", "rirl"):
+        for seed in (0, 1):
+            assert (out / "runs" / algo / f"seed_{seed}" / "done.json").is_file()
+    with open(out / "runs.csv") as f:
+        runs = list(csv.DictReader(f))
+    assert sorted((r["algo"], r["train_seed"]) for r in runs) == [
+        ("ppo", "0"),
+        ("ppo", "1"),
+        ("rirl", "0"),
+        ("rirl", "1"),
+    ]
+    assert all(int(r["timesteps"]) >= 1024 for r in runs)
+    with open(out / "evaluation.csv") as f:
+        test = list(csv.DictReader(f))
+    # 3 test episodes x 2 modes x 4 runs, plus the expert's 3 on the same seeds
+    assert len(test) == 3 * 2 * 4 + 3
+    assert {r["seed"] for r in test} == {"10000", "10001", "10002"}
+    assert {r["mode"] for r in test if r["algo"] != "expert"} == {"stochastic", "deterministic"}
+    with open(out / "training.csv") as f:
+        training = list(csv.DictReader(f))
+    # 1024 steps on 2 envs: every run finished at least 2 training episodes (400-step limit), logged in order
+    for algo in ("ppo", "rirl"):
+        for seed in ("0", "1"):
+            rows = [r for r in training if r["algo"] == algo and r["train_seed"] == seed]
+            assert len(rows) >= 2 and all(0 < int(r["length"]) <= 400 for r in rows)
+            assert [int(r["episode"]) for r in rows] == list(range(len(rows)))
+    table = (out / compare.TABLE).read_text()
+    assert "## stochastic actions" in table and "## deterministic actions" in table
+    assert "| rirl | 2 |" in table and "| expert | - | 100.0" in table
+
+
+def test_compare_resumes_without_retraining(finished, tiny):
+    before = _mtimes(finished)
+    specs = compare.make_specs(
+        ENV,
+        ["ppo", "rirl"],
+        2,
+        256,
+        params=cli.build_parser().parse_args(["compare", *ARGS, "--out", "x", "-params", *tiny]).hyperparams,
+        eval_episodes=3,
+    )
+    assert all(compare.is_done(finished, s) for s in specs)
+    assert compare.run_specs(specs, finished, jobs=1, progress=False) == []
+    assert cli.main(["compare", *ARGS, "--out", str(finished), "--jobs", "1", "-params", *tiny]) == 0
+    assert _mtimes(finished) == before
+    # a changed budget is not the same run: it trains again
+    changed = [
+        s
+        for s in compare.make_specs(
+            ENV, ["ppo"], [0], 320, params={"n_envs": 2, "n_steps": 64, "batch_size": 64}, eval_episodes=3
+        )
+    ]
+    assert not compare.is_done(finished, changed[0])
+
+
+def test_unfinished_run_is_redone(tmp_path):
+    spec = compare.make_specs(
+        "CartPole-v1",
+        ["ppo"],
+        [0],
+        64,
+        params={"n_envs": 1, "n_steps": 64, "batch_size": 64},
+        eval_episodes=1,
+    )[0]
+    folder = compare.run_dir(tmp_path, spec)
+    folder.mkdir(parents=True)
+    (folder / "stale.txt").write_text("crashed half way")
+    assert compare.run_specs([spec], tmp_path, jobs=1, progress=False) == [spec]
+    assert compare.is_done(tmp_path, spec) and not (folder / "stale.txt").exists()
+
+
+def test_plot_regenerates_from_csvs_alone(finished, tmp_path):
+    copy = tmp_path / "copy"
+    copy.mkdir()
+    for name in ("training.csv", "evaluation.csv", "runs.csv", "compare.json"):
+        shutil.copy(finished / name, copy / name)
+    assert cli.main(["plot", str(copy)]) == 0
+    for name in (*compare.FIGURES, compare.TABLE):
+        assert (copy / name).stat().st_size > 0
+    assert (copy / compare.TABLE).read_text() == (finished / compare.TABLE).read_text()
+    assert json.loads((copy / "compare.json").read_text())["env_id"] == ENV
+    with pytest.raises(FileNotFoundError, match="run `rirl compare"):
+        compare.plot(tmp_path / "empty")
+
+
+def test_clear_errors(tmp_path, capsys):
+    assert cli.main(["compare", "--env", ENV, "--algos", "ppo", "sac9", "--out", str(tmp_path)]) == 2
+    assert "unknown algorithm(s) sac9" in capsys.readouterr().err
+    assert cli.main(["compare", "--env", "RFIDStoreHuge-v0", "--algos", "ppo", "--out", str(tmp_path)]) == 2
+    assert "unknown environment id 'RFIDStoreHuge-v0'" in capsys.readouterr().err
+    (tmp_path / "ppo.yml").write_text(f"{ENV}:\n  n_timesteps: [1e5\n")
+    assert (
+        cli.main(
+            ["compare", "--env", ENV, "--algos", "ppo", "--conf-dir", str(tmp_path), "--out", str(tmp_path)]
+        )
+        == 2
+    )
+    assert "malformed YAML" in capsys.readouterr().err
+    assert not (tmp_path / "runs").exists()  # nothing trained
