@@ -75,16 +75,18 @@ def find_algorithm(name: str) -> type[BaseAlgorithm] | None:
     return None
 
 
-def make_env(env_id: str, n_envs: int, seed: int) -> VecEnv:
+def make_env(env_id: str, n_envs: int, seed: int, max_steps: int | None = None) -> VecEnv:
     """The store VecEnv for RFID store ids, a DummyVecEnv (rl_zoo3 ids included) otherwise."""
     if env_id.startswith("RFIDStore"):
         from sb3_rirl.envs import make_store_vec_env
 
-        return make_store_vec_env(env_id, n_envs=n_envs, seed=seed)
+        overrides = {} if max_steps is None else {"max_steps": max_steps}
+        return make_store_vec_env(env_id, n_envs=n_envs, seed=seed, **overrides)
     import rl_zoo3.import_envs  # noqa: F401  (registers the NoVel ids)
     from stable_baselines3.common.env_util import make_vec_env
 
-    return make_vec_env(env_id, n_envs=n_envs, seed=seed)
+    env_kwargs = None if max_steps is None else {"max_episode_steps": max_steps}
+    return make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs)
 
 
 def build_model(name: str, env: VecEnv, args: argparse.Namespace) -> BaseAlgorithm | None:
@@ -182,7 +184,7 @@ def discriminator_seconds(model: BaseAlgorithm) -> float | None:
 
 
 def benchmark_algorithm(name: str, args: argparse.Namespace) -> dict[str, Any] | None:
-    env = make_env(args.env, args.n_envs, args.seed)
+    env = make_env(args.env, args.n_envs, args.seed, args.max_steps)
     model = build_model(name, env, args)
     if model is None:
         env.close()
@@ -269,6 +271,9 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument(
         "--env", default="RFIDStoreSmall-v0", help="env id (RFIDStore* uses make_store_vec_env)"
     )
+    parser.add_argument(
+        "--max-steps", type=int, default=None, help="episode limit override (short episodes: more resets)"
+    )
     parser.add_argument("--n-envs", type=int, default=8)
     parser.add_argument("--n-steps", type=int, default=256)
     parser.add_argument("--batch-size", type=int, default=128, help="minibatch size (RecurrentPPO's default)")
@@ -291,7 +296,7 @@ def main() -> None:
     args = parse_args()
     th.set_num_threads(args.threads)
     print(
-        f"env={args.env} n_envs={args.n_envs} n_steps={args.n_steps} batch_size={args.batch_size} "
+        f"env={args.env} max_steps={args.max_steps or 'default'} n_envs={args.n_envs} n_steps={args.n_steps} batch_size={args.batch_size} "
         f"n_epochs={args.n_epochs} warmup={args.warmup} rollouts={args.rollouts} torch_threads={args.threads}\n"
         f"torch {th.__version__}, {platform.processor() or platform.machine()}, {os.cpu_count()} cpus, "
         f"load average at start {os.getloadavg()[0]:.2f}"
@@ -330,9 +335,11 @@ def main() -> None:
     )
 
     if args.micro_repeats > 0:
-        env = make_env(args.env, 1, args.seed)
+        env = make_env(args.env, 1, args.seed, args.max_steps)
         obs_dim = int(np.prod(env.observation_space.shape or (0,)))
-        max_steps = getattr(env.envs[0].spec, "max_episode_steps", None) if hasattr(env, "envs") else None
+        max_steps = args.max_steps or getattr(getattr(env, "config", None), "max_steps", None)
+        if max_steps is None and hasattr(env, "envs"):
+            max_steps = getattr(env.envs[0].spec, "max_episode_steps", None)
         env.close()
         hidden = PAPER_POLICY_KWARGS["lstm_hidden_size"]
         print(

@@ -2,8 +2,7 @@
 
 Importing the package registers the RFID store and racetrack environments with gymnasium, so both
 ``import sb3_rirl`` and ``gym.register_envs(sb3_rirl)`` make ``gym.make("RFIDStoreSmall-v0")`` work.
-The algorithms (``RIRL``, ``IADRL``, ``GAIL``, ``ALGOS``) are imported on first access, so that
-environment-only users (e.g. subprocess workers) do not pay for torch.
+The algorithms (``RIRL``, ``IADRL``, ``GAIL``, ``ALGOS``) are imported on first access.
 """
 
 from __future__ import annotations

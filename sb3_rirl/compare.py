@@ -141,7 +141,9 @@ def train_and_evaluate(spec: RunSpec, out: str | os.PathLike) -> dict[str, Any]:
             spec.algo,
             spec.env_id,
             str(folder / "zoo"),
-            tensorboard_log=spec.tensorboard_log,
+            tensorboard_log=os.path.join(spec.tensorboard_log, f"{spec.algo}_seed{spec.seed}")
+            if spec.tensorboard_log
+            else "",
             n_timesteps=spec.timesteps,
             eval_freq=-1,
             log_interval=-1,
@@ -206,10 +208,12 @@ def _read_rows(path: Path) -> list[dict[str, Any]]:
             if v in ("True", "False"):
                 row[k] = v == "True"
                 continue
-            try:
-                row[k] = float(v)
-            except (TypeError, ValueError):
-                pass
+            for kind in (int, float):
+                try:
+                    row[k] = kind(v)
+                    break
+                except (TypeError, ValueError):
+                    pass
     return rows
 
 

@@ -250,19 +250,18 @@ def train_twin_expert(
     twin_id: str, seed: int = 0, n_timesteps: int | None = None, path: Path | None = None
 ) -> Path:
     """Train PPO on the fully observed ``twin_id`` with our ppo.yml entry (rl-zoo3's tuned one); save it."""
+    from rl_zoo3.exp_manager import ExperimentManager as ZooExperimentManager
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env
 
     hp = load_hyperparams("ppo", twin_id)
+    if hp.pop("normalize", False):
+        raise ValueError(f"the {twin_id} expert entry must not use normalize (the expert reads raw states)")
     path = path or twin_expert_path(twin_id, seed)
     env = make_vec_env(twin_id, n_envs=hp.pop("n_envs", 1), seed=seed)
-    steps = int(n_timesteps or hp.pop("n_timesteps"))
-    hp.pop("n_timesteps", None)
-    for key in ("learning_rate", "clip_range"):
-        if isinstance(hp.get(key), str) and hp[key].startswith("lin_"):
-            start = float(hp[key][4:])
-            hp[key] = lambda progress, start=start: progress * start
-    model = PPO(env=env, seed=seed, verbose=0, **hp)
+    steps = int(n_timesteps or hp["n_timesteps"])
+    del hp["n_timesteps"]
+    model = PPO(env=env, seed=seed, verbose=0, **ZooExperimentManager._preprocess_schedules(hp))
     model.learn(steps)
     path.parent.mkdir(parents=True, exist_ok=True)
     model.save(path)

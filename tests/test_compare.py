@@ -6,6 +6,7 @@ import csv
 import json
 import shutil
 
+import gymnasium as gym
 import pytest
 
 from sb3_rirl import cli, compare
@@ -28,7 +29,7 @@ ARGS = [
     "--seeds",
     "2",
     "--timesteps",
-    "256",
+    "1024",
     "--eval-episodes",
     "3",
     "-q",
@@ -85,11 +86,12 @@ def test_compare_writes_every_artefact(finished):
     assert {r["mode"] for r in test if r["algo"] != "expert"} == {"stochastic", "deterministic"}
     with open(out / "training.csv") as f:
         training = list(csv.DictReader(f))
-    # 1024 steps on 2 envs: every run finished at least 2 training episodes (400-step limit), logged in order
+    # 1024 steps on 2 envs: every run finished at least 2 training episodes (step limit 450), logged in order
+    limit = gym.spec(ENV).max_episode_steps
     for algo in ("ppo", "rirl"):
         for seed in ("0", "1"):
             rows = [r for r in training if r["algo"] == algo and r["train_seed"] == seed]
-            assert len(rows) >= 2 and all(0 < int(r["length"]) <= 400 for r in rows)
+            assert len(rows) >= 2 and all(0 < int(r["length"]) <= limit for r in rows)
             assert [int(r["episode"]) for r in rows] == list(range(len(rows)))
     table = (out / compare.TABLE).read_text()
     assert "## stochastic actions" in table and "## deterministic actions" in table
@@ -102,7 +104,7 @@ def test_compare_resumes_without_retraining(finished, tiny):
         ENV,
         ["ppo", "rirl"],
         2,
-        256,
+        1024,
         params=cli.build_parser().parse_args(["compare", *ARGS, "--out", "x", "-params", *tiny]).hyperparams,
         eval_episodes=3,
     )

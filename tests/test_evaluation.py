@@ -5,15 +5,17 @@ from __future__ import annotations
 import json
 import math
 
+import gymnasium as gym
 import numpy as np
 import pytest
 from stable_baselines3 import PPO
 
+import sb3_rirl  # noqa: F401  (registers the store ids)
 from sb3_rirl import cli, evaluation, zoo
 from sb3_rirl.evaluation import EpisodeMetrics
 
 ENV = "RFIDStoreSmall-v0"
-LIMIT = 400  # the small preset's step limit
+LIMIT = gym.spec(ENV).max_episode_steps  # the small preset's step limit
 
 
 class Still:

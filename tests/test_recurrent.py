@@ -178,14 +178,20 @@ def trained_model() -> RecurrentPPO:
     return model
 
 
+LSTM_LAYOUTS = [{}, {"enable_critic_lstm": False}, {"shared_lstm": True, "enable_critic_lstm": False}]
+
+
 @pytest.mark.parametrize("with_mask", [False, True])
+@pytest.mark.parametrize("layout", LSTM_LAYOUTS, ids=["separate", "no_critic_lstm", "shared"])
 def test_evaluate_actions_matches_stock_policy_on_a_buffer_batch(
-    trained_model: RecurrentPPO, with_mask: bool
+    trained_model: RecurrentPPO, with_mask: bool, layout: dict
 ) -> None:
-    policy = trained_model.policy
-    stock = RecurrentActorCriticPolicy(
-        policy.observation_space, policy.action_space, lambda _: 3e-4, **SMALL_POLICY
-    )
+    spaces_and_lr = (trained_model.observation_space, trained_model.action_space, lambda _: 3e-4)
+    if layout:
+        policy = MlpLstmPolicy(*spaces_and_lr, **SMALL_POLICY, **layout)
+    else:
+        policy = trained_model.policy
+    stock = RecurrentActorCriticPolicy(*spaces_and_lr, **SMALL_POLICY, **layout)
     stock.load_state_dict(policy.state_dict())
     set_random_seed(0)  # the buffer draws its split point from the global numpy RNG
     batch = next(trained_model.rollout_buffer.get(48))

@@ -337,6 +337,11 @@ def test_explicit_layout_is_validated() -> None:
         make_layout(cfg, rack_xy=[[5.0, 5.0]], robot_xy=[5.5, 5.0])
     with pytest.raises(ValueError, match="rack_xy"):
         make_layout(cfg, rack_xy=[[5.0, 5.0], [2.0, 2.0]], robot_xy=[8.0, 8.0])
+    two = cfg.with_overrides(n_racks=2, n_obstacles=1)
+    with pytest.raises(ValueError, match="two racks overlap"):
+        make_layout(two, [[5.0, 5.0], [5.5, 5.0]], [8.0, 8.0], obstacle_lo=[[1, 1]], obstacle_hi=[[2, 2]])
+    with pytest.raises(ValueError, match="overlaps an obstacle"):
+        make_layout(two, [[5.0, 5.0], [2.2, 1.5]], [8.0, 8.0], obstacle_lo=[[1, 1]], obstacle_hi=[[2, 2]])
 
 
 def test_flood_fill_finds_an_enclosed_rack_unreadable() -> None:
@@ -467,3 +472,16 @@ def test_nothing_ever_overlaps_and_shoppers_move() -> None:
         assert d[~np.eye(7, dtype=bool)].min() >= 0.0
     moved = np.linalg.norm(env.snapshot().shopper_xy - start, axis=-1)
     assert (moved > 1.0).sum() >= 4
+
+
+def test_rendered_rack_turns_green_when_fully_read() -> None:
+    env = _empty_room(tags_per_rack=2, read_p_max=1.0, render_mode="rgb_array", render_size=200)
+    layout = make_layout(env.config, rack_xy=[[5.0, 5.0]], robot_xy=[5.85, 5.0])
+    env.reset(seed=0, options={"layout": layout})
+    centre = (100, 100)  # (row, column) of world (5, 5) in a 200 px frame of a 10 m room
+    assert tuple(env.render()[centre]) == (40, 90, 220)  # blue
+    for _ in range(100):
+        *_, term, _, _ = env.step(np.zeros(2, dtype=np.float32))
+        if term:
+            break
+    assert term and tuple(env.render()[centre]) == (40, 170, 60)  # green

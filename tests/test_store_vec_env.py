@@ -108,11 +108,11 @@ def test_vec_monitor_and_sb3_training_work() -> None:
         infos += info
     episodes = [i["episode"] for i in infos if "episode" in i]
     assert len(episodes) == 2 and all(e["l"] == 20 for e in episodes)
-    model = PPO(
-        "MlpPolicy", make_store_vec_env(SMALL, n_envs=2, seed=0), n_steps=16, batch_size=32, n_epochs=1
-    )
+    # without VecMonitor, SB3 still gets Monitor-style episode stats from the infos
+    venv2 = make_store_vec_env(SMALL, n_envs=2, seed=0, max_steps=10)
+    model = PPO("MlpPolicy", venv2, n_steps=16, batch_size=32, n_epochs=1)
     model.learn(32)
-    assert len(model.ep_info_buffer) == 0 or "r" in model.ep_info_buffer[0]
+    assert len(model.ep_info_buffer) == 2 and all(e["l"] == 10 for e in model.ep_info_buffer)
 
 
 def test_rendering_frames_per_env() -> None:

@@ -8,6 +8,7 @@ import io
 from pathlib import Path
 
 import gymnasium as gym
+import numpy as np
 import optuna
 import pytest
 
@@ -75,6 +76,12 @@ def test_every_entry_constructs_its_model(algo, env_id):
     model = _build(algo, env_id)
     assert isinstance(model, zoo.get_algo(algo))
     assert model.env.num_envs == 1
+    if env_id in STORE_IDS:  # the batched store env, monitored
+        from stable_baselines3.common.vec_env import VecMonitor
+
+        from sb3_rirl.envs import StoreVecEnv
+
+        assert isinstance(model.env, VecMonitor) and isinstance(model.env.venv, StoreVecEnv)
     entry = zoo.load_hyperparams(algo, env_id)
     if "mu" in entry:
         assert model.mu == pytest.approx(entry["mu"])
@@ -233,7 +240,7 @@ def test_zoo_train_then_enjoy_end_to_end(tmp_path, monkeypatch, capsys):
             "--env",
             "RFIDStoreSmall-v0",
             "-n",
-            "512",
+            "1024",
             "--seed",
             "3",
             "--eval-freq",
@@ -246,10 +253,11 @@ def test_zoo_train_then_enjoy_end_to_end(tmp_path, monkeypatch, capsys):
     run = tmp_path / "logs" / "rirl" / "RFIDStoreSmall-v0_1"
     assert (run / "RFIDStoreSmall-v0.zip").is_file()
     assert (run / "best_model.zip").is_file()  # --eval-freq worked
+    assert (run / "monitor.csv").read_text().count("\n") >= 3  # VecMonitor: header, columns, >= 1 episode
     config = (run / "RFIDStoreSmall-v0" / "config.yml").read_text()
     assert "demos.npz" in config
     model = zoo.get_algo("rirl").load(run / "RFIDStoreSmall-v0.zip", device="cpu")
-    assert model.num_timesteps >= 512 and model.mu == pytest.approx(0.1)
+    assert model.num_timesteps >= 1024 and model.mu == pytest.approx(0.1)
     capsys.readouterr()
     enjoy.main(
         [
@@ -261,13 +269,13 @@ def test_zoo_train_then_enjoy_end_to_end(tmp_path, monkeypatch, capsys):
             "logs",
             "--no-render",
             "-n",
-            "450",
+            "1000",
             "--num-threads",
             "1",
         ]
     )
     printed = capsys.readouterr().out
-    assert "Episode Reward" in printed  # at least one full episode (400-step limit) was played
+    assert "Episode Reward" in printed  # at least one full episode (450-step limit) was played
 
 
 def test_zoo_train_records_scripted_demonstrations_at_learn(tmp_path, monkeypatch):
@@ -282,3 +290,35 @@ def test_zoo_train_records_scripted_demonstrations_at_learn(tmp_path, monkeypatc
         tmp_path / "logs" / "rirl" / "RFIDStoreSmall-v0_1" / "RFIDStoreSmall-v0.zip"
     )
     assert model.n_demo_episodes == 2
+
+
+class _Spy:
+    """Stands in for the twin's SB3 model: records what it is shown, pushes right."""
+
+    action_space = gym.spaces.Discrete(2)
+
+    def __init__(self):
+        self.seen = []
+
+    def predict(self, obs, deterministic=True):
+        self.seen.append(np.array(obs))
+        return np.ones(len(obs), dtype=int), None
+
+
+def test_twin_expert_acts_from_the_unmasked_state(monkeypatch):
+    spy = _Spy()
+    monkeypatch.setattr(zoo, "_load_twin", lambda twin_id, seed: spy)
+    from sb3_rirl import demos
+    from sb3_rirl.experts import get_expert
+
+    factory = get_expert("CartPoleNoVel-v1")
+    env = gym.make("CartPoleNoVel-v1")
+    obs, _ = env.reset(seed=0)
+    expert = factory(env, seed=0)
+    for _ in range(3):
+        action, _ = expert.predict(obs)
+        obs, *_ = env.step(action)
+    assert obs[1] == 0 and obs[3] == 0  # the env shows no velocities ...
+    assert np.abs(spy.seen[-1][0][[1, 3]]).min() > 0  # ... the twin's model saw them
+    recorded = demos.record("CartPoleNoVel-v1", n_episodes=1, seed=0)  # the registered (twin) expert
+    assert (recorded.observations[:, [1, 3]] == 0).all() and (recorded.actions == 1).all()

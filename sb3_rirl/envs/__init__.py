@@ -1,4 +1,4 @@
-"""RFID store environments: registration of the gymnasium ids and the public API.
+"""RFID store environments: registration of the gymnasium ids and the public API (plus the racetrack's ids).
 
 Ids (``max_episode_steps`` = the preset's ``max_steps``): ``RFIDStore-v0`` (paper), ``RFIDStoreMedium-v0``,
 ``RFIDStoreSmall-v0``, ``RFIDStoreDynamic-v0`` (paper + shoppers). ``gym.make(id, **overrides)`` accepts any
@@ -12,6 +12,7 @@ from typing import Any
 
 import gymnasium as gym
 
+from sb3_rirl.envs import racetrack as _racetrack
 from sb3_rirl.envs.config import ENV_IDS, MAX_STEPS, PRESETS, StoreConfig, get_config
 from sb3_rirl.envs.layout import Layout, generate_layout, make_layout
 from sb3_rirl.envs.store_env import StoreEnv
@@ -20,6 +21,13 @@ from sb3_rirl.envs.world import (
     DEFAULT_OBS_LAYOUT,
     INFO_KEYS,
     LIDAR_CLASSES,
+    OBS_BUMP,
+    OBS_LIDAR_CLASS,
+    OBS_LIDAR_DISTANCE,
+    OBS_ODOMETRY,
+    OBS_RFID_NEW,
+    OBS_RFID_REPEAT,
+    OBS_SIZE,
     ODOMETRY_FIELDS,
     ObservationLayout,
     StoreSnapshot,
@@ -46,6 +54,8 @@ def make_store_env(env_id: str, render_mode: str | None = None, **overrides: Any
 
 
 _register()
+# the racetrack benchmark (sb3_rirl/envs/racetrack.py) registers itself and its expert; imports nothing heavy
+_racetrack.register()
 
 __all__ = [
     "DEFAULT_OBS_LAYOUT",
@@ -53,6 +63,13 @@ __all__ = [
     "INFO_KEYS",
     "LIDAR_CLASSES",
     "MAX_STEPS",
+    "OBS_BUMP",
+    "OBS_LIDAR_CLASS",
+    "OBS_LIDAR_DISTANCE",
+    "OBS_ODOMETRY",
+    "OBS_RFID_NEW",
+    "OBS_RFID_REPEAT",
+    "OBS_SIZE",
     "ODOMETRY_FIELDS",
     "PRESETS",
     "Layout",

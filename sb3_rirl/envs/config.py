@@ -18,7 +18,7 @@ import numpy as np
 # Episode limits of the presets, kept in one place. Small/Medium are meant to be about 3.5x the scripted
 # expert's median episode length on that preset (see docs/environment.md); the paper preset uses the
 # paper's 20,000.
-MAX_STEPS: dict[str, int] = {"paper": 20_000, "medium": 1_500, "small": 400, "dynamic": 20_000}
+MAX_STEPS: dict[str, int] = {"paper": 20_000, "medium": 1_650, "small": 450, "dynamic": 20_000}
 
 # Registered gymnasium ids and the preset each one builds.
 ENV_IDS: dict[str, str] = {

@@ -101,11 +101,25 @@ def validate_layout(config: StoreConfig, layout: Layout) -> None:
         raise ValueError("layout.rack_xy: a rack lies outside the room")
     if np.any(layout.obstacle_lo < 0) or np.any(layout.obstacle_hi > L):
         raise ValueError("layout.obstacle_lo/hi: an obstacle lies outside the room")
+    if c.n_obstacles and np.any(
+        _box_point_distance(layout.obstacle_lo, layout.obstacle_hi, layout.rack_xy) < c.rack_radius
+    ):
+        raise ValueError("layout.rack_xy: a rack overlaps an obstacle")
+    if _overlap_each_other(layout.rack_xy, c.rack_radius):
+        raise ValueError("layout.rack_xy: two racks overlap")
     if c.n_shoppers:
         gaps = _gaps_to_static(c, layout, layout.shopper_xy, c.shopper_radius)
         d_rob = np.hypot(*(layout.shopper_xy - rob).T) - c.shopper_radius - c.robot_radius
         if np.any(gaps < 0) or np.any(d_rob < 0):
             raise ValueError("layout.shopper_xy: a shopper overlaps a wall, rack, obstacle or the robot")
+        if _overlap_each_other(layout.shopper_xy, c.shopper_radius):
+            raise ValueError("layout.shopper_xy: two shoppers overlap")
+
+
+def _overlap_each_other(p: np.ndarray, radius: float) -> bool:
+    """Whether any two discs of ``radius`` at ``p`` (P, 2) overlap."""
+    d = np.sqrt(((p[:, None] - p[None]) ** 2).sum(-1))
+    return bool(np.any(d[~np.eye(len(p), dtype=bool)] < 2 * radius))
 
 
 def _box_point_distance(lo: np.ndarray, hi: np.ndarray, p: np.ndarray) -> np.ndarray:

@@ -29,6 +29,16 @@ _TEXT = (20, 20, 20)
 _TAG = (20, 20, 20)
 
 
+RENDER_MODES: tuple[str, ...] = ("human", "rgb_array")
+RENDER_FPS = 20  # frames per second of the human window and of recorded videos (5x real time at dt = 0.25 s)
+
+
+def check_render_mode(render_mode: str | None) -> None:
+    """Raise ``ValueError`` unless ``render_mode`` is ``None`` or one of :data:`RENDER_MODES`."""
+    if render_mode is not None and render_mode not in RENDER_MODES:
+        raise ValueError(f"render_mode must be one of {list(RENDER_MODES)} or None, got {render_mode!r}")
+
+
 def _pygame() -> Any:
     os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
     import pygame

@@ -10,10 +10,8 @@ from gymnasium import spaces
 
 from sb3_rirl.envs.config import StoreConfig, get_config
 from sb3_rirl.envs.layout import Layout
-from sb3_rirl.envs.render import StoreRenderer
+from sb3_rirl.envs.render import RENDER_FPS, RENDER_MODES, StoreRenderer, check_render_mode
 from sb3_rirl.envs.world import StoreSnapshot, StoreWorld
-
-RENDER_FPS = 20
 
 
 class StoreEnv(gym.Env):
@@ -28,7 +26,7 @@ class StoreEnv(gym.Env):
     :class:`~sb3_rirl.envs.layout.Layout` (see :func:`~sb3_rirl.envs.layout.make_layout`) instead of a random one.
     """
 
-    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": RENDER_FPS}
+    metadata = {"render_modes": list(RENDER_MODES), "render_fps": RENDER_FPS}
 
     def __init__(
         self,
@@ -37,10 +35,7 @@ class StoreEnv(gym.Env):
         config: StoreConfig | None = None,
         **overrides: Any,
     ) -> None:
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}"
-            )
+        check_render_mode(render_mode)
         self.config = get_config(config if config is not None else preset, **overrides)
         self.render_mode = render_mode
         self.world = StoreWorld(self.config, 1)

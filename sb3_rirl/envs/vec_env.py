@@ -23,8 +23,8 @@ from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
 from sb3_rirl.envs.config import ENV_IDS, StoreConfig, get_config
-from sb3_rirl.envs.render import StoreRenderer
-from sb3_rirl.envs.store_env import RENDER_FPS, StoreEnv
+from sb3_rirl.envs.render import RENDER_FPS, StoreRenderer, check_render_mode
+from sb3_rirl.envs.store_env import StoreEnv
 from sb3_rirl.envs.world import StoreSnapshot, StoreWorld
 
 
@@ -39,10 +39,7 @@ class StoreVecEnv(VecEnv):
         config: StoreConfig | None = None,
         **overrides: Any,
     ) -> None:
-        if render_mode is not None and render_mode not in StoreEnv.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode must be one of {StoreEnv.metadata['render_modes']} or None, got {render_mode!r}"
-            )
+        check_render_mode(render_mode)
         self.config = get_config(config if config is not None else env_id, **overrides)
         self.env_id = env_id if env_id in ENV_IDS and config is None else None
         self.render_mode = render_mode

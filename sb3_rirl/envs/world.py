@@ -386,20 +386,20 @@ class StoreWorld:
             out[:, o + 5] = self.omega[sel] / c.phi_max
         return out
 
+    def _info(self, n_read: int, collisions: int) -> dict[str, Any]:
+        total = self.n_tags
+        return {
+            "tags_read": n_read,
+            "tags_total": total,
+            "unscanned_fraction": 1.0 - n_read / total,
+            "collisions": collisions,
+            "is_success": n_read == total,
+        }
+
     def infos(self, time_limit: np.ndarray | None = None) -> list[dict[str, Any]]:
         """The per-store info dicts (keys INFO_KEYS), plus SB3's ``TimeLimit.truncated`` if ``time_limit`` is given."""
-        total = self.n_tags
-        n_read = self.n_read.tolist()
-        collisions = self.collisions.tolist()
         infos = [
-            {
-                "tags_read": r,
-                "tags_total": total,
-                "unscanned_fraction": 1.0 - r / total,
-                "collisions": k,
-                "is_success": r == total,
-            }
-            for r, k in zip(n_read, collisions, strict=True)
+            self._info(r, k) for r, k in zip(self.n_read.tolist(), self.collisions.tolist(), strict=True)
         ]
         if time_limit is not None:
             for info, limit in zip(infos, time_limit.tolist(), strict=True):
@@ -408,14 +408,7 @@ class StoreWorld:
 
     def info(self, i: int) -> dict[str, Any]:
         """The info dict of store ``i``."""
-        r, total = int(self.n_read[i]), self.n_tags
-        return {
-            "tags_read": r,
-            "tags_total": total,
-            "unscanned_fraction": 1.0 - r / total,
-            "collisions": int(self.collisions[i]),
-            "is_success": r == total,
-        }
+        return self._info(int(self.n_read[i]), int(self.collisions[i]))
 
     def snapshot(self, i: int) -> StoreSnapshot:
         """Read-only copy of store ``i``'s privileged state."""
