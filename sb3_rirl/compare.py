@@ -155,8 +155,10 @@ def train_and_evaluate(spec: RunSpec, out: str | os.PathLike) -> dict[str, Any]:
         results = manager.setup_experiment()
         assert results is not None
         model, _ = results
-        manager.learn(model)
+        manager.learn(model)  # rl-zoo3 swallows KeyboardInterrupt here ...
         manager.save_trained_model(model)
+    if model.num_timesteps < spec.timesteps:  # ... so an interrupted run must not be marked done
+        raise KeyboardInterrupt(f"{spec.name} stopped at {model.num_timesteps} of {spec.timesteps} steps")
     wall = time.time() - start
     train_rows = read_monitor(Path(manager.save_path))
     _write_rows(folder / "train_episodes.csv", train_rows)
@@ -449,7 +451,7 @@ def _training_figure(ax: Any, training: list[dict[str, Any]], key: str, algos: S
         curves = np.array([_smooth(c, window) for c in curves])
         x = np.arange(curves.shape[1]) + window
         mean = curves.mean(axis=0)
-        (line,) = ax.plot(x, mean, label=f"{algo} ({len(per_seed)} seeds)")
+        (line,) = ax.plot(x, mean, label=f"{algo} ({len(per_seed)} seed{'s' if len(per_seed) > 1 else ''})")
         if len(curves) > 1:
             std = curves.std(axis=0)
             ax.fill_between(x, mean - std, mean + std, color=line.get_color(), alpha=0.2)
@@ -524,7 +526,7 @@ def plot(out: str | os.PathLike) -> dict[str, Path]:
                 )
         ax.set_xlabel("unscanned tags (%)")
         ax.set_ylabel("fraction of test episodes")
-        ax.set_xlim(left=0)
+        ax.set_xlim(-2, 102)  # the expert's all-zero CDF stays visible
         ax.set_ylim(0, 1.02)
         ax.set_title(f"{mode} actions")
         ax.grid(alpha=0.3)
@@ -557,7 +559,7 @@ def write_table(out: Path, test: list[dict[str, Any]], runs: list[dict[str, Any]
     n_eval = len({r["episode"] for r in test})
     lines.append(
         f"{n_eval} test episodes per run; values are mean ± std over seeds of each seed's summary "
-        "(steps: episode length, unfinished episodes at the step limit; efficiency = expert_steps / max(steps, expert_steps))."
+        "(steps: episode length, unfinished episodes at the step limit; efficiency = expert_steps / max(steps, expert_steps), 0 if unfinished)."
     )
     header = (
         "| algorithm | seeds | full-scan % | worst unscanned % | median steps | p95 steps | efficiency vs expert "

@@ -59,6 +59,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from sb3_rirl import experts
+from sb3_rirl.behavior_cloning import BehaviorCloningMixin
 from sb3_rirl.demos import Demonstrations, record
 from sb3_rirl.discriminator import Discriminator, RecurrentDiscriminator, check_discriminator_spaces
 
@@ -306,7 +307,7 @@ def _masked_mean(x: th.Tensor, mask: th.Tensor) -> th.Tensor:
 
 
 # ---------------------------------------------------------------------------------------- the mixin
-class AdversarialMixin:
+class AdversarialMixin(BehaviorCloningMixin):
     """Adversarial imitation on top of an on-policy SB3 algorithm: ``class RIRL(AdversarialMixin, RecurrentPPO)``.
 
     :param demonstrations: a :class:`~sb3_rirl.demos.Demonstrations`, a path to one saved with
@@ -319,6 +320,9 @@ class AdversarialMixin:
     :param normalize_imitation_reward: standardise ``r_im`` with running statistics (before clipping)
     :param n_demo_episodes: episodes recorded when ``demonstrations`` is None
     :param discriminator_kwargs: see :class:`DiscriminatorConfig`
+    :param kwargs: the imitation options of :class:`~sb3_rirl.behavior_cloning.BehaviorCloningMixin`
+        (``bc_warm_start``, ``bc_coef``, ``bc_anneal_steps``, ``bc_batch_size``, ``bc_window_length``,
+        ``bc_n_updates``, ``dagger``; all off by default), then every argument of the base algorithm
     """
 
     #: the discriminator class of this algorithm

@@ -182,3 +182,44 @@ def test_cli_render_expert_gif(tmp_path):
         assert gif.n_frames == 13  # the reset frame and one per step
     with pytest.raises(ValueError, match="unsupported animation format"):
         evaluation.save_animation([np.zeros((4, 4, 3), np.uint8)], tmp_path / "x.avi")
+
+
+def test_zoo_run_with_vecnormalize_is_evaluated_on_normalised_observations(tmp_path, monkeypatch):
+    from sb3_rirl import train
+
+    monkeypatch.chdir(tmp_path)
+    train.main(
+        [
+            "--algo",
+            "ppo",
+            "--env",
+            "CartPoleNoVel-v1",
+            "-n",
+            "64",
+            "--eval-freq",
+            "-1",
+            "-f",
+            "logs",
+            "-params",
+            "n_envs:1",
+            "n_steps:64",
+            "batch_size:64",
+        ]
+    )
+    run = tmp_path / "logs" / "ppo" / "CartPoleNoVel-v1_1"
+    assert (run / "CartPoleNoVel-v1" / "vecnormalize.pkl").is_file()  # the YAML entry has normalize: true
+    model, normalize = evaluation.load_model(run, "CartPoleNoVel-v1")
+    assert normalize is not None
+    raw = np.array([[1.0, 0.0, 0.05, 0.0]], dtype=np.float32)
+    assert not np.allclose(normalize(raw), raw)
+    seen = []
+
+    class Spy:
+        def predict(self, obs, state=None, episode_start=None, deterministic=False):
+            seen.append(obs)
+            return model.predict(obs, state, episode_start, deterministic)
+
+    evaluation.evaluate_model(Spy(), "CartPoleNoVel-v1", 1, seed=0, normalize_obs=normalize)
+    env = evaluation.make_env_fn("CartPoleNoVel-v1")()
+    first, _ = env.reset(seed=0)
+    np.testing.assert_allclose(seen[0][0], normalize(first[None])[0])

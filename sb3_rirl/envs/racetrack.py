@@ -46,7 +46,7 @@ LOOKAHEAD = (10.0, 20.0, 30.0)
 """Distances [m] along the track at which the heading change of the road is previewed."""
 
 EGO_FEATURES = (
-    "cross_position",  # position across the road, -1 / +1 at its left / right edge
+    "cross_position",  # position across the road: -1 / +1 at the outer edge of lane 0 / lane 1
     "sin_heading_error",  # heading minus the heading of the closest lane
     "cos_heading_error",
     "sin_heading",  # world-frame heading, to relate to the world-frame lidar sectors

@@ -21,6 +21,7 @@ from highway_env.vehicle.behavior import IDMVehicle
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_rirl.envs.racetrack import TrackFrame, TrackFrameCache
+from sb3_rirl.experts.base import ScriptedExpert
 
 
 @dataclass(frozen=True)
@@ -94,6 +95,9 @@ class RacetrackController:
         self.params = params or RacetrackExpertParams()
         self._frames = TrackFrameCache()
 
+    def reset(self) -> None:
+        """Nothing to forget: the controller keeps no episode state."""
+
     def act(self, base_env: Any) -> np.ndarray:
         """``[acceleration, steering]`` in [-1, 1] for the unwrapped highway-env ``base_env``."""
         p = self.params
@@ -153,15 +157,14 @@ def _to_unit(value: float, bounds: tuple[float, float]) -> float:
     return float(np.clip(2 * (value - low) / (high - low) - 1, -1.0, 1.0))
 
 
-class RacetrackExpert:
+class RacetrackExpert(ScriptedExpert):
     """SB3-style ``predict`` for a racetrack env or a VecEnv of them, reading each sub-env's live state.
 
     :param env: a ``RacetrackNoVel-v0`` env (any wrappers) or a ``VecEnv`` of them. Sub-envs are read with
         ``get_attr("unwrapped")``: live objects for ``DummyVecEnv``, a fresh (slow) copy per step for
         ``SubprocVecEnv``.
     :param seed: seed of the action-noise generator (the controller itself is deterministic).
-    :param noise: standard deviation of Gaussian noise added to every action (then clipped to [-1, 1]);
-        applied whatever ``deterministic`` says, since it is a property of the demonstrator.
+    :param noise: standard deviation of Gaussian action noise (see :class:`ScriptedExpert`).
     :param params: controller tuning.
     """
 
@@ -172,53 +175,17 @@ class RacetrackExpert:
         noise: float = 0.0,
         params: RacetrackExpertParams | None = None,
     ) -> None:
-        if not (isinstance(noise, (int, float)) and math.isfinite(noise) and noise >= 0):
-            raise ValueError(f"noise must be a finite number >= 0, got {noise!r}")
-        self.env = env
-        self.noise = float(noise)
-        self.rng = np.random.default_rng(seed)
-        self.is_vec = isinstance(env, VecEnv)
-        self.n_envs = env.num_envs if isinstance(env, VecEnv) else 1
-        self.controllers = [RacetrackController(params) for _ in range(self.n_envs)]
-        for base in self._bases():
+        n_envs = env.num_envs if isinstance(env, VecEnv) else 1
+        super().__init__(env, [RacetrackController(params) for _ in range(n_envs)], seed, noise)
+        for base in self._privileged():
             if not hasattr(base, "action_type") or not hasattr(base.action_type, "acceleration_range"):
                 raise TypeError(
                     f"{type(base).__name__} is not a highway-env env with ContinuousAction: "
                     "the racetrack expert needs one"
                 )
 
-    def _bases(self) -> list[Any]:
+    def _privileged(self) -> list[Any]:
         return list(self.env.get_attr("unwrapped")) if self.is_vec else [self.env.unwrapped]
-
-    def predict(
-        self,
-        observation: np.ndarray,
-        state: Any = None,
-        episode_start: np.ndarray | None = None,
-        deterministic: bool = True,
-    ) -> tuple[np.ndarray, Any]:
-        """Actions for the current state: ``(2,)`` for a single env (unbatched obs), else ``(n_envs, 2)``.
-
-        ``observation`` only fixes the batch shape (the expert reads privileged state); ``state`` is passed
-        through; ``episode_start`` is accepted for SB3 compatibility (the controller keeps no episode state).
-        """
-        obs = np.asarray(observation)
-        obs_ndim = len(self.env.observation_space.shape)
-        batched = obs.ndim == obs_ndim + 1
-        if (
-            (self.is_vec and (not batched or obs.shape[0] != self.n_envs))
-            or (not batched and obs.ndim != obs_ndim)
-            or (not self.is_vec and batched and obs.shape[0] != 1)
-        ):
-            raise ValueError(
-                f"observation of shape {obs.shape} does not match {self.n_envs} env(s) with observations of "
-                f"shape {self.env.observation_space.shape}"
-            )
-        actions = np.stack([c.act(base) for c, base in zip(self.controllers, self._bases(), strict=True)])
-        if self.noise > 0:
-            actions = actions + self.rng.normal(0.0, self.noise, size=actions.shape)
-        actions = np.clip(actions, -1.0, 1.0).astype(np.float32)
-        return (actions if batched else actions[0]), state
 
 
 def make_racetrack_expert(

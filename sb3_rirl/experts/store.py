@@ -28,6 +28,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_rirl.experts.base import ScriptedExpert
 from sb3_rirl.experts.planning import Grid, dijkstra_to_goal, lookahead_point, pure_pursuit, static_clearance
 
 Snapshot = Any  # sb3_rirl.envs.StoreSnapshot (kept untyped here so importing the expert stays light)
@@ -341,15 +342,13 @@ class StoreController:
         self._layout_key = key
 
 
-class StoreExpert:
+class StoreExpert(ScriptedExpert):
     """SB3-style ``predict`` for a single store env or a VecEnv of store envs, reading their snapshots.
 
     :param env: a store ``gymnasium.Env`` (any wrappers) or a ``VecEnv`` of them (``StoreVecEnv``,
         ``DummyVecEnv``, ``SubprocVecEnv``, optionally under VecEnv wrappers).
     :param seed: seed of the action-noise generator (the controller itself is deterministic).
-    :param noise: standard deviation of Gaussian noise added to every action (then clipped to [-1, 1]),
-        for deliberately imperfect demonstrations. Applied whatever ``deterministic`` says, since it is a
-        property of the demonstrator, not exploration.
+    :param noise: standard deviation of Gaussian action noise (see :class:`ScriptedExpert`).
     :param params: controller tuning.
     """
 
@@ -360,69 +359,12 @@ class StoreExpert:
         noise: float = 0.0,
         params: StoreExpertParams | None = None,
     ) -> None:
-        if not (isinstance(noise, (int, float)) and math.isfinite(noise) and noise >= 0):
-            raise ValueError(f"noise must be a finite number >= 0, got {noise!r}")
-        self.env = env
-        self.noise = float(noise)
-        self.seed = seed
-        self.rng = np.random.default_rng(seed)
-        self.is_vec = isinstance(env, VecEnv)
-        self.n_envs = env.num_envs if isinstance(env, VecEnv) else 1
+        n_envs = env.num_envs if isinstance(env, VecEnv) else 1
+        super().__init__(env, [StoreController(params) for _ in range(n_envs)], seed, noise)
         self._snapshots = _snapshot_reader(env)
-        self.controllers = [StoreController(params) for _ in range(self.n_envs)]
 
-    def reset(self) -> None:
-        """Forget all episodes in progress (the noise generator keeps its stream)."""
-        for controller in self.controllers:
-            controller.reset()
-
-    def predict(
-        self,
-        observation: np.ndarray | dict[str, np.ndarray],
-        state: Any = None,
-        episode_start: np.ndarray | None = None,
-        deterministic: bool = True,
-    ) -> tuple[np.ndarray, Any]:
-        """Actions for the env's current state: ``(2,)`` for a single env, ``(n_envs, 2)`` for a VecEnv.
-
-        ``observation`` only fixes the batch shape (the expert reads the privileged snapshot); ``state``
-        is passed through; ``episode_start[i]`` (optional) resets controller ``i``'s plan.
-        """
-        batched = self._is_batched(observation)
-        if episode_start is not None:
-            starts = np.asarray(episode_start, dtype=bool).reshape(-1)
-            if starts.size != self.n_envs:
-                raise ValueError(f"episode_start has {starts.size} entries for {self.n_envs} env(s)")
-            for controller, start in zip(self.controllers, starts, strict=True):
-                if start:
-                    controller.reset()
-        snaps = self._snapshots()
-        actions = np.stack([c.act(snap) for c, snap in zip(self.controllers, snaps, strict=True)]).astype(
-            np.float32
-        )
-        if self.noise > 0:
-            actions = actions + self.rng.normal(0.0, self.noise, size=actions.shape).astype(np.float32)
-        actions = np.clip(actions, -1.0, 1.0)
-        return (actions if batched else actions[0]), state
-
-    def _is_batched(self, observation: np.ndarray | dict[str, np.ndarray]) -> bool:
-        obs = next(iter(observation.values())) if isinstance(observation, dict) else np.asarray(observation)
-        space = self.env.observation_space
-        if isinstance(space, gym.spaces.Dict):
-            space = next(iter(space.spaces.values()))
-        base_ndim = len(space.shape or ())
-        if self.is_vec:
-            if obs.ndim != base_ndim + 1 or obs.shape[0] != self.n_envs:
-                raise ValueError(
-                    f"observation of shape {obs.shape} does not match a VecEnv of {self.n_envs} env(s) "
-                    f"with observations of shape {space.shape}"
-                )
-            return True
-        if obs.ndim == base_ndim + 1 and obs.shape[0] == 1:
-            return True
-        if obs.ndim != base_ndim:
-            raise ValueError(f"observation of shape {obs.shape} does not match the env's {space.shape}")
-        return False
+    def _privileged(self) -> list[Snapshot]:
+        return self._snapshots()
 
 
 def _snapshot_reader(env: gym.Env | VecEnv) -> Callable[[], list[Snapshot]]:
