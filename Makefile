@@ -20,7 +20,9 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 demo: $(STAMP)
-	$(PY) -m sb3_rirl.demo
+	# a short comparison of PPO, GAIL, IADRL and RIRL on the small store; prints the table and figure paths
+	$(VENV)/bin/rirl compare --env RFIDStoreSmall-v0 --algos ppo gail iadrl rirl --seeds 2 --timesteps 32768 \
+		--eval-episodes 30 --out runs/demo
 
 test: $(STAMP)
 	$(PY) -m pytest -q -n 2

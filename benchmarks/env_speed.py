@@ -1,5 +1,8 @@
 """Microseconds per env-step of the RFID store: single env, StoreVecEnv at several B, DummyVecEnv reference.
 
+Also times the single ``RacetrackNoVel-v0`` env (highway-env benchmark; no batched version), which
+``benchmarks/racetrack_speed.py`` measures in more detail (expert, highway-env's default for comparison).
+
 Random actions (pre-drawn), auto-resets included. Each figure is the best of ``--repeats`` timed runs (the
 most stable statistic on a shared machine), both wall-clock and this process's CPU time; on a machine shared
 with other jobs the CPU-time figure is the better estimate of the speed on a dedicated core.
@@ -20,6 +23,9 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 import sb3_rirl  # noqa: F401  (registers the ids)
 from sb3_rirl.envs import ENV_IDS, make_store_vec_env
+from sb3_rirl.envs.racetrack import ENV_ID as RACETRACK_ID
+
+TIMED_IDS = [*sorted(ENV_IDS), RACETRACK_ID]
 
 
 def _time(run: Callable[[], None], repeats: int) -> tuple[float, float]:
@@ -67,7 +73,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--presets", nargs="+", default=sorted(ENV_IDS), help="registered ids to time")
+    parser.add_argument("--presets", nargs="+", default=TIMED_IDS, help="registered ids to time")
     parser.add_argument("--steps", type=int, default=2000, help="steps per timed run")
     parser.add_argument("--batch-sizes", nargs="+", type=int, default=[1, 16, 64], help="StoreVecEnv sizes")
     parser.add_argument(
@@ -77,18 +83,18 @@ def main() -> None:
         "--dummy", type=int, default=16, help="also time a DummyVecEnv of this many envs (0: skip)"
     )
     args = parser.parse_args()
-    unknown = [p for p in args.presets if p not in ENV_IDS]
+    unknown = [p for p in args.presets if p not in TIMED_IDS]
     if unknown:
-        parser.error(f"unknown presets {unknown}; choose from {sorted(ENV_IDS)}")
+        parser.error(f"unknown presets {unknown}; choose from {TIMED_IDS}")
 
     print("us per env-step (best of --repeats runs); env-steps/s from the CPU time")
     print(f"{'preset':22s} {'what':24s} {'wall us':>9s} {'CPU us':>9s} {'env-steps/s':>12s}")
     for env_id in args.presets:
         rows = [("single env (gym.make)", single_env(env_id, args.steps, args.repeats))]
-        for b in args.batch_sizes:
+        for b in args.batch_sizes if env_id in ENV_IDS else []:
             venv = make_store_vec_env(env_id, b, seed=0)
             rows.append((f"StoreVecEnv B={b}", vec_env(venv, max(args.steps // b, 50), args.repeats)))
-        if args.dummy:
+        if args.dummy and env_id in ENV_IDS:
             dummy = DummyVecEnv([lambda env_id=env_id: gym.make(env_id)] * args.dummy)
             rows.append(
                 (

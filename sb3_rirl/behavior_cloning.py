@@ -37,6 +37,7 @@ from __future__ import annotations
 import collections
 import dataclasses
 import math
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -45,7 +46,7 @@ import numpy as np
 import torch as th
 from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
 from stable_baselines3.common.buffers import RolloutBuffer
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.type_aliases import MaybeCallback
 from stable_baselines3.common.utils import obs_as_tensor, update_learning_rate
@@ -144,7 +145,9 @@ def resolve_warm_start(value: Any) -> WarmStartConfig | None:
         if not _is_int(getattr(cfg, key)) or getattr(cfg, key) < 1:
             raise ValueError(f"bc_warm_start[{key!r}] must be a positive integer, got {getattr(cfg, key)!r}")
     if not _is_number(cfg.learning_rate) or not cfg.learning_rate > 0:
-        raise ValueError(f"bc_warm_start['learning_rate'] must be a positive number, got {cfg.learning_rate!r}")
+        raise ValueError(
+            f"bc_warm_start['learning_rate'] must be a positive number, got {cfg.learning_rate!r}"
+        )
     if cfg.window_length is not None and (not _is_int(cfg.window_length) or cfg.window_length < 1):
         raise ValueError(
             f"bc_warm_start['window_length'] must be None (whole episodes) or a positive integer, "
@@ -233,8 +236,9 @@ def concat_batches(batches: list[SequenceBatch], state_shape: tuple[int, int] | 
 
         state = tuple(np.concatenate([part(b, i) for b in batches], axis=1) for i in (0, 1))
     returns = cat(lambda b: b.returns) if all(b.returns is not None for b in batches) else None  # type: ignore[arg-type, return-value]
-    return SequenceBatch(obs, cat(lambda b: b.actions), cat(lambda b: b.mask), cat(lambda b: b.starts),
-                         state, returns)  # type: ignore[arg-type]  # fmt: skip
+    return SequenceBatch(
+        obs, cat(lambda b: b.actions), cat(lambda b: b.mask), cat(lambda b: b.starts), state, returns
+    )  # type: ignore[arg-type]
 
 
 def _gather(arr: np.ndarray, index: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -431,8 +435,11 @@ def behavior_clone(
             n_steps += 1
     policy.set_training_mode(False)
     losses = np.array(history)
-    return {"loss": float(losses[:, 0].mean()), "value_loss": float(losses[:, 1].mean()),
-            "gradient_steps": float(n_steps)}  # fmt: skip
+    return {
+        "loss": float(losses[:, 0].mean()),
+        "value_loss": float(losses[:, 1].mean()),
+        "gradient_steps": float(n_steps),
+    }
 
 
 def demo_nll(
@@ -467,8 +474,6 @@ class DaggerRecorder(BaseCallback):
         self._pending: tuple[int, Any, np.ndarray] | None = None
 
     def _query(self, obs: Any, episode_start: np.ndarray) -> np.ndarray:
-        import time
-
         start = time.perf_counter()
         actions, _ = self.expert.predict(obs, episode_start=np.asarray(episode_start, dtype=bool))
         self.expert_seconds += time.perf_counter() - start
@@ -481,7 +486,11 @@ class DaggerRecorder(BaseCallback):
         self.labels = np.zeros((buffer.buffer_size, buffer.n_envs, buffer.action_dim), dtype=np.float32)
         self.n_recorded = 0
         pending, self._pending = self._pending, None
-        if pending is not None and pending[0] == model.num_timesteps and _same_obs(pending[1], model._last_obs):
+        if (
+            pending is not None
+            and pending[0] == model.num_timesteps
+            and _same_obs(pending[1], model._last_obs)
+        ):
             self.labels[0] = pending[2]
         else:
             self.labels[0] = self._query(model._last_obs, model._last_episode_starts)
@@ -512,6 +521,7 @@ class DaggerMemory:
 
     def __init__(self, n_rollouts: int) -> None:
         self.rollouts: collections.deque[dict[str, Any]] = collections.deque(maxlen=n_rollouts)
+        self._stacked: dict[str, Any] | None = None
 
     def __len__(self) -> int:
         return len(self.rollouts)
@@ -526,6 +536,25 @@ class DaggerMemory:
         if hasattr(buffer, "hidden_states_pi"):
             record["state"] = (buffer.hidden_states_pi.copy(), buffer.cell_states_pi.copy())  # type: ignore[attr-defined]
         self.rollouts.append(record)
+        self._stacked = None
+
+    def _stack(self) -> dict[str, Any]:
+        """The kept rollouts stacked on a new leading axis (cached until the next ``add``)."""
+        if self._stacked is None:
+            first = self.rollouts[0]
+            stacked: dict[str, Any] = {
+                key: np.stack([r[key] for r in self.rollouts]) for key in ("starts", "labels")
+            }
+            obs0 = first["observations"]
+            stacked["observations"] = (
+                {k: np.stack([r["observations"][k] for r in self.rollouts]) for k in obs0}
+                if isinstance(obs0, dict)
+                else np.stack([r["observations"] for r in self.rollouts])
+            )
+            if "state" in first:
+                stacked["state"] = tuple(np.stack([r["state"][i] for r in self.rollouts]) for i in (0, 1))
+            self._stacked = stacked
+        return self._stacked
 
     def windows(self, n: int, length: int, rng: np.random.Generator) -> SequenceBatch:
         """``n`` windows of one env, first step uniform over all kept steps, cut at episode starts and at
@@ -539,28 +568,20 @@ class DaggerMemory:
         steps = np.minimum(steps, n_steps - 1)
         rows, cols = (which[:, None], steps, env[:, None]), (which, t0, env)
 
-        def stacked(key: str) -> np.ndarray:
-            return np.stack([r[key] for r in self.rollouts])
-
-        starts_all = stacked("starts")
+        data = self._stack()
+        starts_all = data["starts"]
         inner = starts_all[rows].astype(bool)
         inner[:, 0] = False
         mask = in_rollout & (np.cumsum(inner, axis=1) == 0)
-        obs0 = self.rollouts[0]["observations"]
-        obs: Observations = (
-            {k: np.stack([r["observations"][k] for r in self.rollouts])[rows] for k in obs0}
-            if isinstance(obs0, dict)
-            else stacked("observations")[rows]
-        )
+        obs = _map_obs(data["observations"], lambda a: a[rows])
         starts = np.zeros(mask.shape, dtype=np.float32)
         starts[:, 0] = starts_all[cols]
         state = None
-        if "state" in self.rollouts[0]:
-            # stored as (n_steps, n_layers, n_envs, H) per rollout -> (n_layers, n, H)
-            h = np.stack([r["state"][0] for r in self.rollouts])[which, t0, :, env].swapaxes(0, 1)
-            c = np.stack([r["state"][1] for r in self.rollouts])[which, t0, :, env].swapaxes(0, 1)
-            state = (np.ascontiguousarray(h), np.ascontiguousarray(c))
-        return SequenceBatch(obs, stacked("labels")[rows], mask, starts, state)
+        if "state" in data:
+            # (n_rollouts, n_steps, n_layers, n_envs, H) -> (n_layers, n, H)
+            h, c = (np.ascontiguousarray(s[which, t0, :, env].swapaxes(0, 1)) for s in data["state"])
+            state = (h, c)
+        return SequenceBatch(obs, data["labels"][rows], mask, starts, state)
 
 
 # ---------------------------------------------------------------------------------------- the mixin
@@ -633,8 +654,8 @@ class BehaviorCloningMixin:
         if not _is_number(self.bc_coef) or not float(self.bc_coef) >= 0 or not math.isfinite(self.bc_coef):
             raise ValueError(f"bc_coef must be a finite number >= 0, got {self.bc_coef!r}")
         anneal = self.bc_anneal_steps
-        if anneal is not None and (not _is_int(anneal) and not (_is_number(anneal) and float(anneal).is_integer())
-                                   or anneal < 0):  # fmt: skip
+        integral = _is_int(anneal) or (_is_number(anneal) and float(anneal).is_integer())
+        if anneal is not None and (not integral or anneal < 0):
             raise ValueError(f"bc_anneal_steps must be None or an integer >= 0, got {anneal!r}")
         recurrent = self._bc_is_recurrent()
         for name, default in (
@@ -701,9 +722,9 @@ class BehaviorCloningMixin:
 
     # ------------------------------------------------------------------ SB3 hooks
     def _setup_learn(self, *args: Any, **kwargs: Any) -> tuple[int, BaseCallback]:
-        result = super()._setup_learn(*args, **kwargs)  # type: ignore[misc]
         if self._dagger_config is not None:
-            self._bind_dagger_expert()
+            self._bind_dagger_expert()  # before the callbacks are set up
+        result = super()._setup_learn(*args, **kwargs)  # type: ignore[misc]
         if self._warm_start_config is not None and not self.bc_warm_started:
             self.warm_start()
         return result
@@ -726,8 +747,9 @@ class BehaviorCloningMixin:
             callback = [self._dagger_recorder, *callbacks]
         return super()._init_callback(callback, progress_bar)  # type: ignore[misc]
 
-    def collect_rollouts(self, env: VecEnv, callback: BaseCallback, rollout_buffer: RolloutBuffer,
-                         n_rollout_steps: int) -> bool:  # fmt: skip
+    def collect_rollouts(
+        self, env: VecEnv, callback: BaseCallback, rollout_buffer: RolloutBuffer, n_rollout_steps: int
+    ) -> bool:
         if not super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps):  # type: ignore[misc]
             return False
         if self._dagger_config is not None:
@@ -762,21 +784,30 @@ class BehaviorCloningMixin:
     # ------------------------------------------------------------------ the updates
     def warm_start(self) -> dict[str, float]:
         """Run the BC warm start now (``learn()`` does it once); logs ``bc/warm_start_*``."""
-        import time
-
         cfg = self._warm_start_config or WarmStartConfig()
         start = time.perf_counter()
         demos = self._bc_demonstrations()
         assert self._bc_rng is not None
         stats = behavior_clone(
-            self.policy, demos, cfg, self._bc_rng, self.device, gamma=float(self.gamma),
-            reward_scale=self._bc_reward_scale(), vf_coef=float(getattr(self, "vf_coef", 0.5)),
-            max_grad_norm=getattr(self, "max_grad_norm", None), obs_fn=self._bc_observations,
-        )  # fmt: skip
+            self.policy,
+            demos,
+            cfg,
+            self._bc_rng,
+            self.device,
+            gamma=float(self.gamma),
+            reward_scale=self._bc_reward_scale(),
+            vf_coef=float(getattr(self, "vf_coef", 0.5)),
+            max_grad_norm=getattr(self, "max_grad_norm", None),
+            obs_fn=self._bc_observations,
+        )
         self.bc_warm_started = True
         stats["seconds"] = time.perf_counter() - start
-        for key, value in stats.items():
-            self.logger.record(f"bc/warm_start_{key}", value)
+        log_std = getattr(self.policy, "log_std", None)
+        if isinstance(log_std, th.Tensor):
+            stats["log_std"] = float(log_std.mean().item())
+        if getattr(self, "_logger", None) is not None:  # set up by learn()
+            for key, value in stats.items():
+                self.logger.record(f"bc/warm_start_{key}", value)
         if self.verbose >= 1:
             print(f"BC warm start: {int(stats['gradient_steps'])} steps, NLL {stats['loss']:.3f}")
         return stats
@@ -790,8 +821,11 @@ class BehaviorCloningMixin:
             n_dagger = min(n, max(1, round(self._dagger_config.fraction * n)))
         parts = []
         if n - n_dagger > 0:
-            parts.append(demo_windows(self._bc_demonstrations(), n - n_dagger, length, self._bc_rng,
-                                      self._bc_observations))  # fmt: skip
+            parts.append(
+                demo_windows(
+                    self._bc_demonstrations(), n - n_dagger, length, self._bc_rng, self._bc_observations
+                )
+            )
         if n_dagger > 0:
             assert memory is not None
             parts.append(memory.windows(n_dagger, length, self._bc_rng))
@@ -809,10 +843,15 @@ class BehaviorCloningMixin:
         update_learning_rate(self.bc_optimizer, learning_rate)
         self.policy.set_training_mode(True)
         losses = [
-            bc_gradient_step(self.policy, self.bc_optimizer, self._bc_batch(), self.device,
-                             getattr(self, "max_grad_norm", None))[0]
+            bc_gradient_step(
+                self.policy,
+                self.bc_optimizer,
+                self._bc_batch(),
+                self.device,
+                getattr(self, "max_grad_norm", None),
+            )[0]
             for _ in range(self._bc_n_updates)
-        ]  # fmt: skip
+        ]
         self.policy.set_training_mode(False)
         self.logger.record("bc/loss", float(np.mean(losses)))
         self.logger.record("bc/learning_rate", learning_rate)

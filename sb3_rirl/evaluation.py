@@ -369,7 +369,8 @@ def _progress(total: int, desc: str):
 
 # ------------------------------------------------------------------------------------------ model loading
 def find_model(path: str | os.PathLike, env_id: str) -> Path:
-    """``path`` itself if it is a ``.zip``; in an rl-zoo3 run folder, ``<env_id>.zip`` (else ``best_model.zip``)."""
+    """``path`` if it is a file; in a folder ``<env_id>.zip`` (else ``best_model.zip``), or the one nested
+    ``<env_id>.zip`` (a ``rirl compare`` run folder)."""
     path = Path(path)
     if path.is_file():
         return path
@@ -377,6 +378,11 @@ def find_model(path: str | os.PathLike, env_id: str) -> Path:
         for name in (f"{env_id}.zip", "best_model.zip", "model.zip"):
             if (path / name).is_file():
                 return path / name
+        nested = sorted(path.glob(f"**/{env_id}.zip"))  # e.g. a `rirl compare` run folder
+        if len(nested) == 1:
+            return nested[0]
+        if nested:
+            raise ValueError(f"several models under {path}: {', '.join(map(str, nested))}; name one")
     if Path(f"{path}.zip").is_file():
         return Path(f"{path}.zip")
     raise FileNotFoundError(

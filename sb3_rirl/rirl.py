@@ -37,6 +37,14 @@ class RIRL(AdversarialMixin, RecurrentPPO):
     :param n_demo_episodes: episodes recorded when ``demonstrations`` is None
     :param discriminator_kwargs: see :class:`~sb3_rirl.gail_recurrent.DiscriminatorConfig` (default: LSTM 128,
         two 128-unit layers, Adam 3e-4, 4 updates of 16 windows of 32 steps per rollout)
+    :param bc_warm_start: ``None`` (default, off), ``True`` or a dict: behaviour-cloning warm start of the
+        LSTM policy on the demonstrations at the first ``learn()`` (see
+        :class:`~sb3_rirl.behavior_cloning.WarmStartConfig`)
+    :param bc_coef: weight of the behaviour-cloning updates after each PPO update (0, the default: off);
+        with ``bc_anneal_steps``, ``bc_batch_size``, ``bc_window_length`` and ``bc_n_updates`` (see
+        :class:`~sb3_rirl.behavior_cloning.BehaviorCloningMixin`)
+    :param dagger: ``False`` (default), ``True`` or a dict: label the learner's own states with the env's
+        registered expert and add them to the behaviour-cloning updates (needs ``bc_coef > 0``)
     :param policy_kwargs: None gives the paper's sizes (LSTM 128, three 512-unit layers for actor and critic)
     :param kwargs: every other argument of ``sb3_contrib.RecurrentPPO`` (n_steps, batch_size, seed, ...)
     """

@@ -166,6 +166,11 @@ def _zoo_exp_manager() -> type:
 
         fast_store_envs = True
 
+        def read_hyperparameters(self):  # type: ignore[override]
+            if self.config.endswith((".yml", ".yaml")):
+                read_hyperparams_file(self.config)  # malformed files get an error naming the problem
+            return super().read_hyperparameters()
+
         def _preprocess_hyperparams(self, hyperparams: dict[str, Any]):  # type: ignore[override]
             return super()._preprocess_hyperparams(translate_adversarial(self.algo, hyperparams))
 

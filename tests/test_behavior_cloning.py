@@ -10,14 +10,15 @@ from adversarial_fixtures import (
     TINY_MLP_D,
     TINY_MLP_POLICY,
     TINY_RECURRENT_D,
+    VELOCITY_MASK,
     capture_logger,
-    cartpole_demos,
     cartpole_env,
 )
 from sb3_contrib import RecurrentPPO
 from stable_baselines3.common.save_util import load_from_zip_file
 
 from sb3_rirl.behavior_cloning import bc_coefficient, demo_episodes, demo_nll, discounted_returns
+from sb3_rirl.demos import record
 from sb3_rirl.iadrl import IADRL
 from sb3_rirl.policies import MlpLstmPolicy
 from sb3_rirl.rirl import RIRL
@@ -30,7 +31,12 @@ WARM = {"epochs": 40, "batch_size": 2, "learning_rate": 1e-2}
 
 @pytest.fixture(scope="module")
 def demos():
-    return cartpole_demos(n_episodes=4, max_steps=60)
+    """An expert that pushes towards the pole's lean: learnable from the velocity-free observation."""
+    return record(
+        "CartPole-v1", expert=lambda obs: int(obs[2] > 0), n_episodes=4, seed=0,
+        obs_transform=lambda obs: (obs * VELOCITY_MASK).astype(np.float32),
+        env_kwargs={"max_episode_steps": 60}, store_env_id="CartPoleNoVel-v1",
+    )  # fmt: skip
 
 
 def rirl(demos, env=None, **kwargs):
@@ -115,7 +121,7 @@ def test_bc_coefficient_schedule():
     assert bc_coefficient(0.4, None, 10**9) == bc_coefficient(0.4, 0, 10**9) == 0.4
 
 
-def test_auxiliary_loss_logs_its_annealed_coefficient_and_pulls_towards_the_expert(demos):
+def test_auxiliary_loss_logs_its_annealed_coefficient(demos):
     anneal = 6 * 2 * N_STEPS
     model = rirl(demos, mu=1.0, bc_coef=2.0, bc_anneal_steps=anneal, bc_batch_size=4, bc_window_length=8)
     writer = capture_logger(model)
@@ -125,7 +131,15 @@ def test_auxiliary_loss_logs_its_annealed_coefficient_and_pulls_towards_the_expe
     for steps, coef in logged:
         assert coef == pytest.approx(bc_coefficient(2.0, anneal, steps - 2 * N_STEPS))
     assert all(np.isfinite(r["bc/loss"]) for r in writer.records if "bc/loss" in r)
+    assert all(
+        r["bc/learning_rate"] == pytest.approx(r["bc/coef"] * model.learning_rate) for r in writer.records[1:]
+    )
 
+
+def test_auxiliary_loss_pulls_the_policy_towards_the_expert(demos):
+    # lr_bc = 10 * 3e-4 = 3e-3, 10 steps after each of 4 PPO updates
+    model = rirl(demos, mu=1.0, bc_coef=10.0, bc_n_updates=10, bc_batch_size=8, bc_window_length=16)
+    model.learn(4 * 2 * N_STEPS)
     plain = rirl(demos, mu=1.0)
     plain.learn(4 * 2 * N_STEPS)
     assert demo_nll(model.policy, demos, model.device) < demo_nll(plain.policy, demos, plain.device) - 0.05
@@ -199,4 +213,11 @@ def test_invalid_options_fail_at_construction(demos, kwargs, error, match):
 
 def test_feed_forward_policies_take_no_window_length(demos):
     with pytest.raises(ValueError, match="bc_window_length must be 1"):
-        IADRL("MlpPolicy", cartpole_env(), demonstrations=demos, n_steps=N_STEPS, bc_coef=1.0, bc_window_length=4)
+        IADRL(
+            "MlpPolicy",
+            cartpole_env(),
+            demonstrations=demos,
+            n_steps=N_STEPS,
+            bc_coef=1.0,
+            bc_window_length=4,
+        )

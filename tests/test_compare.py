@@ -9,7 +9,7 @@ import shutil
 import gymnasium as gym
 import pytest
 
-from sb3_rirl import cli, compare
+from sb3_rirl import cli, compare, evaluation
 
 ENV = "RFIDStoreSmall-v0"
 TINY = [
@@ -69,6 +69,8 @@ def test_compare_writes_every_artefact(finished):
     for algo in ("ppo", "rirl"):
         for seed in (0, 1):
             assert (out / "runs" / algo / f"seed_{seed}" / "done.json").is_file()
+            # `rirl evaluate OUT/runs/<algo>/seed_<s>` finds the run's model
+            assert evaluation.find_model(out / "runs" / algo / f"seed_{seed}", ENV).name == f"{ENV}.zip"
     with open(out / "runs.csv") as f:
         runs = list(csv.DictReader(f))
     assert sorted((r["algo"], r["train_seed"]) for r in runs) == [

@@ -218,3 +218,40 @@ def test_expert_rejects_bad_arguments() -> None:
         factory(gym.make("CartPole-v1"))
     with pytest.raises(ValueError, match="does not match"):
         factory(make()).predict(np.zeros((3, 5), dtype=np.float32))
+
+
+def test_rirl_smoke_records_expert_demonstrations_and_relabels() -> None:
+    """A few-thousand-step RIRL run: demonstrations come from the registered expert, D trains, rewards mix."""
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from sb3_rirl import RIRL
+
+    env = make_vec_env(ENV_ID, n_envs=2, seed=0, env_kwargs={"horizon": 150})
+    model = RIRL(
+        "MlpLstmPolicy",
+        env,
+        n_steps=128,
+        batch_size=128,
+        n_epochs=2,
+        n_demo_episodes=2,
+        policy_kwargs=dict(net_arch=[32], lstm_hidden_size=16),
+        discriminator_kwargs=dict(net_arch=[16], lstm_hidden_size=16, window_length=16, n_updates=2),
+        seed=0,
+    )
+    d_before = [p.detach().clone() for p in model.discriminator.parameters()]
+    env_returns = []
+
+    def keep_env_reward(locals_: dict, _globals: dict) -> bool:
+        env_returns.append(np.array(locals_["rewards"], copy=True))
+        return True
+
+    model.learn(2 * 128 * 2, callback=keep_env_reward)
+    demos = model.expert_demonstrations
+    assert demos is not None and demos.n_episodes == 2
+    assert demos.metadata["env_id"] == ENV_ID
+    # the expert drives well: both 150-step demonstrations survive to the horizon
+    assert list(demos.episode_lengths) == [150, 150]
+    # D trained, and the buffer now holds the compound reward, not the env reward
+    assert any(not (a == b).all() for a, b in zip(d_before, model.discriminator.parameters(), strict=True))
+    last_env = np.stack(env_returns[-128:])
+    assert not np.allclose(model.rollout_buffer.rewards, last_env)

@@ -170,6 +170,11 @@ def test_hyperparameter_file_errors(tmp_path):
         zoo.read_hyperparams_file(bad)
     with pytest.raises(ValueError, match="no hyperparameters for rirl on 'Nope-v0'"):
         zoo.load_hyperparams("rirl", "Nope-v0")
+    bad.write_text("RFIDStoreSmall-v0:\n  n_envs: [1\n")
+    with pytest.raises(ValueError, match="malformed YAML"), contextlib.redirect_stdout(io.StringIO()):
+        train.main(
+            ["--algo", "ppo", "--env", "RFIDStoreSmall-v0", "-conf", str(bad), "-f", str(tmp_path / "logs")]
+        )
 
 
 def test_default_conf_is_added_only_when_missing():

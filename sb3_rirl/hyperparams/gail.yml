@@ -71,3 +71,9 @@ PendulumNoVel-v1:
   reward_form: log_d
   discriminator_kwargs: *disc
   demonstrations: *novel-demos
+
+# highway-env racetrack, velocities hidden (sb3_rirl.envs.racetrack, docs/highway.md): store settings,
+# demonstrations from the registered racetrack expert (1,500-step episodes).
+RacetrackNoVel-v0:
+  <<: *store
+  demonstrations: {expert: scripted, episodes: 20}

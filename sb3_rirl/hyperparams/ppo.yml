@@ -94,3 +94,7 @@ Pendulum-v1:
   clip_range: 0.2
   use_sde: true
   sde_sample_freq: 4
+
+# highway-env racetrack, velocities hidden (sb3_rirl.envs.racetrack, docs/highway.md): store settings.
+RacetrackNoVel-v0:
+  <<: *store

@@ -73,3 +73,7 @@ CartPoleNoVel-v1:
                     enable_critic_lstm=True,
                     net_arch=dict(pi=[64], vf=[64])
                   )"
+
+# highway-env racetrack, velocities hidden (sb3_rirl.envs.racetrack, docs/highway.md): store settings.
+RacetrackNoVel-v0:
+  <<: *store
