@@ -25,7 +25,12 @@ if TYPE_CHECKING:
     from sb3_rirl.iadrl import IADRL
     from sb3_rirl.rirl import RIRL
 
-_LAZY = {"RIRL": "sb3_rirl.rirl", "IADRL": "sb3_rirl.iadrl", "GAIL": "sb3_rirl.gail", "ALGOS": "sb3_rirl.algos"}
+_LAZY = {
+    "RIRL": "sb3_rirl.rirl",
+    "IADRL": "sb3_rirl.iadrl",
+    "GAIL": "sb3_rirl.gail",
+    "ALGOS": "sb3_rirl.algos",
+}
 
 
 def __getattr__(name: str) -> Any:
