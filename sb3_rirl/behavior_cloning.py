@@ -14,7 +14,9 @@ through the policy's own ``evaluate_actions``, sequence-major, i.e. the fast seq
 critic is regressed on the demonstrations' discounted returns of ``mu * r_env`` (the env part of the
 compound reward: the imitation part is unknown before D is trained and taken as 0; truncated demo episodes
 are not bootstrapped). It uses its own Adam, discarded afterwards: the PPO optimizer's moments are
-untouched (PPO starts with fresh moments on the cloned weights).
+untouched (PPO starts with fresh moments on the cloned weights). Under ``VecNormalize`` the demonstrations
+are normalised with the statistics of the moment (those of a fresh wrapper at the first ``learn()``), which
+then drift under the cloned policy: prefer no observation normalisation, or pre-fitted statistics.
 
 **Auxiliary loss** (``bc_coef > 0``): after each PPO ``train()`` (a separate step, so ``train()`` itself is
 unchanged), ``bc_n_updates`` gradient steps on the BC negative log-likelihood of ``bc_batch_size`` windows

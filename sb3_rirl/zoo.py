@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import copy
 import functools
+import inspect
 import os
 from pathlib import Path
 from typing import Any
@@ -27,7 +28,24 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
 #: algorithms that take demonstrations and the adversarial keys
 ADVERSARIAL_ALGOS = ("rirl", "iadrl", "gail")
-ADVERSARIAL_KEYS = ("mu", "reward_form", "discriminator_kwargs", "demonstrations", "n_demo_episodes")
+
+
+def _adversarial_keys() -> tuple[str, ...]:
+    """The constructor arguments the adversarial core (and its BC options) add to PPO / RecurrentPPO,
+    read off the mixins' signatures so that a new option needs no change here."""
+    from sb3_rirl.gail_recurrent import AdversarialMixin
+
+    return tuple(
+        p.name
+        for cls in AdversarialMixin.__mro__
+        if "__init__" in vars(cls) and cls is not object
+        for p in inspect.signature(vars(cls)["__init__"]).parameters.values()
+        if p.kind is p.POSITIONAL_OR_KEYWORD and p.name not in ("self", "policy", "env") and p.name[0] != "_"
+    )
+
+
+#: hyperparameters only the adversarial algorithms take (mu, reward_form, discriminator_kwargs, ...)
+ADVERSARIAL_KEYS = _adversarial_keys()
 #: ``demonstrations: {expert: NAME, episodes: N}`` names meaning "the expert registered for the env id"
 REGISTERED_EXPERT_NAMES = ("scripted", "registered")
 #: NoVel id -> fully observed twin (rl-zoo3's MaskVelocityWrapper ids we provide experts for)

@@ -221,3 +221,32 @@ def test_feed_forward_policies_take_no_window_length(demos):
             bc_coef=1.0,
             bc_window_length=4,
         )
+
+
+def test_gail_takes_the_options_too(demos):
+    from sb3_rirl.gail import GAIL
+
+    model = GAIL("MlpPolicy", cartpole_env(), demonstrations=demos, policy_kwargs=TINY_MLP_POLICY,
+                 discriminator_kwargs=TINY_MLP_D, bc_warm_start={**WARM, "batch_size": 1, "critic": False},
+                 bc_coef=1.0, bc_batch_size=32, **PPO_ARGS)  # fmt: skip
+    writer = capture_logger(model)
+    model.learn(3 * 2 * N_STEPS)
+    assert model.bc_warm_started and any("bc/loss" in r for r in writer.records)
+    assert np.isnan(next(r for r in writer.records if "bc/warm_start_loss" in r)["bc/warm_start_value_loss"])
+
+
+def test_dict_observations_and_multidiscrete_actions():
+    import gymnasium as gym
+    from stable_baselines3.common.env_util import make_vec_env
+    from test_rirl import DictMultiDiscreteEnv
+
+    if "DictMultiDiscreteBC-v0" not in gym.registry:
+        gym.register("DictMultiDiscreteBC-v0", entry_point=DictMultiDiscreteEnv)
+    dict_demos = record("DictMultiDiscreteBC-v0", expert=lambda obs: np.array([obs["target"], 1]), n_episodes=4,
+                        seed=0)  # fmt: skip
+    model = RIRL("MultiInputLstmPolicy", make_vec_env("DictMultiDiscreteBC-v0", n_envs=2, seed=0),
+                 demonstrations=dict_demos, policy_kwargs=POLICY, discriminator_kwargs=TINY_RECURRENT_D,
+                 bc_warm_start=WARM, bc_coef=1.0, **PPO_ARGS)  # fmt: skip
+    before = demo_nll(model.policy, dict_demos, model.device)
+    model.learn(2 * 2 * N_STEPS)
+    assert demo_nll(model.policy, dict_demos, model.device) < before - 0.5
