@@ -12,7 +12,8 @@ Layout of ``OUT``::
     OUT/expert_episodes.csv          the expert on the test seeds (computed once, reused on resume)
     OUT/runs.csv                     algo, train_seed, timesteps, wall_time_s
     OUT/results.md                   the table
-    OUT/fig6_training_reward.png, fig7_training_steps.png, fig8_unscanned_cdf.png
+    OUT/fig6_training_reward.png, fig7_training_steps.png, fig8_unscanned_cdf.png (store; for an env
+                                     without tags but with info["distance"]: fig8_distance_cdf.png)
 
 Every run is built by rl-zoo3's ExperimentManager (ours, see :mod:`sb3_rirl.zoo`) from the algorithm's YAML
 entry with ``n_timesteps`` replaced by the comparison budget and the same ``-params`` overrides for all
@@ -46,6 +47,11 @@ from sb3_rirl import evaluation, zoo
 
 FIGURES = ("fig6_training_reward.png", "fig7_training_steps.png", "fig8_unscanned_cdf.png")
 TABLE = "results.md"
+# Fig 8 candidates, first with data wins: (evaluation.csv column, file, x label, title); the store's first
+CDF_METRICS = (
+    ("unscanned_pct", FIGURES[2], "unscanned tags (%)", "unscanned-tag percentage"),
+    (evaluation.INFO_PREFIX + "distance", "fig8_distance_cdf.png", "distance driven (m)", "distance driven"),
+)
 
 
 @dataclass(frozen=True)
@@ -63,6 +69,7 @@ class RunSpec:
     eval_modes: tuple[str, ...] = evaluation.MODES
     n_eval_envs: int = 8
     tensorboard_log: str = ""
+    env_kwargs: dict[str, Any] = field(default_factory=dict)  # for training and testing (e.g. horizon)
 
     @property
     def name(self) -> str:
@@ -73,6 +80,10 @@ class RunSpec:
         d.pop("tensorboard_log")
         d["params"] = {k: repr(v) for k, v in sorted(self.params.items())}
         d["eval_modes"] = list(self.eval_modes)
+        if self.env_kwargs:
+            d["env_kwargs"] = {k: repr(v) for k, v in sorted(self.env_kwargs.items())}
+        else:  # absent when empty: fingerprints of earlier runs stay valid
+            del d["env_kwargs"]
         return d
 
 
@@ -102,7 +113,7 @@ def _zoo_args(spec: RunSpec, log_folder: Path) -> argparse.Namespace:
         conf_file=spec.conf,
         hyperparams=spec.params or None,
         log_folder=str(log_folder),
-        env_kwargs=None,
+        env_kwargs=dict(spec.env_kwargs) or None,
         eval_env_kwargs=None,
         tensorboard_log=spec.tensorboard_log,
     )
@@ -145,6 +156,7 @@ def train_and_evaluate(spec: RunSpec, out: str | os.PathLike) -> dict[str, Any]:
             if spec.tensorboard_log
             else "",
             n_timesteps=spec.timesteps,
+            env_kwargs=dict(spec.env_kwargs),
             eval_freq=-1,
             log_interval=-1,
             hyperparams=dict(spec.params),
@@ -175,6 +187,7 @@ def train_and_evaluate(spec: RunSpec, out: str | os.PathLike) -> dict[str, Any]:
         spec.eval_seed,
         modes=spec.eval_modes,
         n_envs=spec.n_eval_envs,
+        env_kwargs=dict(spec.env_kwargs) or None,
         normalize_obs=normalize,
         with_expert=False,
     )
@@ -232,6 +245,7 @@ def make_specs(
     eval_modes: Sequence[str] = evaluation.MODES,
     n_eval_envs: int = 8,
     tensorboard_log: str = "",
+    env_kwargs: dict[str, Any] | None = None,
 ) -> list[RunSpec]:
     """One spec per (algorithm, seed); checks algorithms, env id and YAML before anything trains.
 
@@ -279,6 +293,7 @@ def make_specs(
                     tuple(eval_modes),
                     n_eval_envs,
                     tensorboard_log,
+                    dict(env_kwargs or {}),
                 )
             )
     return specs
@@ -327,7 +342,11 @@ def run_specs(
 
 
 def expert_reference(
-    out: Path, env_id: str, eval_episodes: int, eval_seed: int
+    out: Path,
+    env_id: str,
+    eval_episodes: int,
+    eval_seed: int,
+    env_kwargs: dict[str, Any] | None = None,
 ) -> list[evaluation.EpisodeMetrics]:
     """The expert on the test seeds (cached in ``OUT/expert_episodes.csv``); empty if there is no expert."""
     from sb3_rirl.experts import get_expert
@@ -340,29 +359,22 @@ def expert_reference(
             return episodes
     if get_expert(env_id) is None:
         return []
-    episodes = evaluation.evaluate_expert(env_id, eval_episodes, eval_seed)
+    episodes = evaluation.evaluate_expert(env_id, eval_episodes, eval_seed, env_kwargs or None)
     evaluation.write_episodes_csv(path, episodes)
     return episodes
 
 
 def _metrics_from_row(row: dict[str, Any]) -> evaluation.EpisodeMetrics:
-    fields = evaluation.EpisodeMetrics.__dataclass_fields__
-    values = {k: row[k] for k in fields}
-    values["episode"], values["seed"], values["steps"] = (
-        int(values["episode"]),
-        int(values["seed"]),
-        int(values["steps"]),
-    )
-    values["finished"] = bool(values["finished"])
-    return evaluation.EpisodeMetrics(**values)
+    return evaluation.EpisodeMetrics.from_row(row)
 
 
 def collect(out: str | os.PathLike, specs: Sequence[RunSpec]) -> None:
     """Merge the runs' files into OUT/training.csv, evaluation.csv and runs.csv (expert rows included)."""
     out = Path(out)
-    expert = expert_reference(out, specs[0].env_id, specs[0].eval_episodes, specs[0].eval_seed)
+    first = specs[0]
+    expert = expert_reference(out, first.env_id, first.eval_episodes, first.eval_seed, first.env_kwargs)
     training, test, runs = [], [], []
-    fields = list(evaluation.EpisodeMetrics.__dataclass_fields__)
+    fields = [k for k in evaluation.EpisodeMetrics.__dataclass_fields__ if k != "info"]
     for spec in specs:
         folder = run_dir(out, spec)
         for row in (
@@ -374,7 +386,7 @@ def collect(out: str | os.PathLike, specs: Sequence[RunSpec]) -> None:
         episodes = [_metrics_from_row(r) for r in evaluation.read_episodes_csv(folder / "eval_episodes.csv")]
         if expert:
             episodes = evaluation.add_expert_reference(episodes, expert)
-        test.extend({"algo": spec.algo, "train_seed": spec.seed, **asdict(e)} for e in episodes)
+        test.extend({"algo": spec.algo, "train_seed": spec.seed, **e.row()} for e in episodes)
         info = json.loads((folder / "summary.json").read_text())
         runs.append(
             {
@@ -384,7 +396,8 @@ def collect(out: str | os.PathLike, specs: Sequence[RunSpec]) -> None:
                 "wall_time_s": info["wall_time_s"],
             }
         )
-    test.extend({"algo": "expert", "train_seed": -1, **asdict(e)} for e in expert)
+    test.extend({"algo": "expert", "train_seed": -1, **e.row()} for e in expert)
+    fields += sorted({k for r in test for k in r if k.startswith(evaluation.INFO_PREFIX)})
     _write_rows(
         out / "training.csv",
         training,
@@ -504,13 +517,28 @@ def plot(out: str | os.PathLike) -> dict[str, Path]:
         plt.close(fig)
         paths[name] = out / name
 
+    name, path = _cdf_figure(plt, out, test, algos, title)
+    paths[name] = path
+    paths[TABLE] = write_table(out, test, runs, title)
+    return paths
+
+
+def _has_values(test: list[dict[str, Any]], key: str) -> bool:
+    return any(isinstance(r.get(key), (int, float)) and not math.isnan(r[key]) for r in test)
+
+
+def _cdf_figure(
+    plt: Any, out: Path, test: list[dict[str, Any]], algos: Sequence[str], title: str
+) -> tuple[str, Path]:
+    """Fig 8: CDF over the test episodes of the first :data:`CDF_METRICS` entry with data, per mode."""
+    key, name, xlabel, what = next((c for c in CDF_METRICS if _has_values(test, c[0])), CDF_METRICS[0])
     modes = [m for m in evaluation.MODES if any(r["mode"] == m for r in test)] or ["expert"]
     fig, axes = plt.subplots(1, len(modes), figsize=(6 * len(modes), 4.5), squeeze=False)
     for ax, mode in zip(axes[0], modes, strict=True):
         drawn = False
         for algo in [*algos, "expert"]:
             values = np.array(
-                [r["unscanned_pct"] for r in test if r["algo"] == algo and r["mode"] in (mode, "expert")],
+                [r.get(key, math.nan) for r in test if r["algo"] == algo and r["mode"] in (mode, "expert")],
                 dtype=float,
             )
             values = np.sort(values[~np.isnan(values)])
@@ -518,29 +546,28 @@ def plot(out: str | os.PathLike) -> dict[str, Path]:
                 drawn = True
                 cdf = np.arange(1, values.size + 1) / values.size
                 ax.step(
-                    np.concatenate([[0.0], values]),
+                    np.concatenate([[min(0.0, values[0])], values]),
                     np.concatenate([[0.0], cdf]),
                     where="post",
                     label=algo,
                     linestyle="--" if algo == "expert" else "-",
                 )
-        ax.set_xlabel("unscanned tags (%)")
+        ax.set_xlabel(xlabel)
         ax.set_ylabel("fraction of test episodes")
-        ax.set_xlim(-2, 102)  # the expert's all-zero CDF stays visible
+        if key == "unscanned_pct":
+            ax.set_xlim(-2, 102)  # the expert's all-zero CDF stays visible
         ax.set_ylim(0, 1.02)
         ax.set_title(f"{mode} actions")
         ax.grid(alpha=0.3)
         if drawn:
-            ax.legend(loc="lower right")
+            ax.legend(loc="lower right" if key == "unscanned_pct" else "upper left")
         else:
             ax.text(0.5, 0.5, "no tag data for this environment", ha="center", transform=ax.transAxes)
-    fig.suptitle(f"Fig 8: CDF of unscanned-tag percentage over test episodes — {title}")
+    fig.suptitle(f"Fig 8: CDF of {what} over test episodes — {title}")
     fig.tight_layout()
-    fig.savefig(out / FIGURES[2], dpi=120)
+    fig.savefig(out / name, dpi=120)
     plt.close(fig)
-    paths[FIGURES[2]] = out / FIGURES[2]
-    paths[TABLE] = write_table(out, test, runs, title)
-    return paths
+    return name, out / name
 
 
 def _fmt(values: Sequence[float], scale: float = 1.0, digits: int = 1) -> str:
@@ -553,19 +580,58 @@ def _fmt(values: Sequence[float], scale: float = 1.0, digits: int = 1) -> str:
     return f"{arr.mean():.{digits}f} ± {arr.std():.{digits}f}"
 
 
+def _store_columns() -> list[tuple[str, str, float, int]]:
+    return [
+        ("full-scan %", "full_scan_rate", 100.0, 1),
+        ("worst unscanned %", "worst_unscanned_pct", 1.0, 1),
+        ("median steps", "median_steps", 1.0, 0),
+        ("p95 steps", "p95_steps", 1.0, 0),
+        ("efficiency vs expert", "efficiency_vs_expert", 1.0, 2),
+        ("collisions / 1k steps", "collisions_per_1000_steps", 1.0, 2),
+        ("test return", "mean_return", 1.0, 1),
+    ]
+
+
+def _generic_columns(test: list[dict[str, Any]]) -> list[tuple[str, str, float, int]]:
+    """Columns outside the store: success, crash rate and each episode-end info number (mean)."""
+    keys = sorted(
+        k[len(evaluation.INFO_PREFIX) :]
+        for k in {k for r in test for k in r}
+        if k.startswith(evaluation.INFO_PREFIX)
+    )
+    cols = [("success %", "success_rate", 100.0, 1)]
+    if "crashed" in keys:
+        cols.append(("crash %", "crash_rate", 100.0, 1))
+    cols += [(f"{k} at end (mean)", f"mean_{k}", 1.0, 1) for k in keys if k != "crashed"]
+    cols += [("median steps", "median_steps", 1.0, 0), ("test return", "mean_return", 1.0, 1)]
+    return cols
+
+
 def write_table(out: Path, test: list[dict[str, Any]], runs: list[dict[str, Any]], title: str) -> Path:
-    """Markdown table per evaluation mode: per-seed summaries, mean ± std over seeds."""
+    """Markdown table per evaluation mode: per-seed summaries, mean ± std over seeds.
+
+    Store columns for an env with tag data, else success / crash rate / episode-end info numbers.
+    """
     lines = [f"# Comparison on {title}", ""]
     n_eval = len({r["episode"] for r in test})
-    lines.append(
-        f"{n_eval} test episodes per run; values are mean ± std over seeds of each seed's summary "
-        "(steps: episode length, unfinished episodes at the step limit; efficiency = expert_steps / max(steps, expert_steps), 0 if unfinished)."
-    )
+    store = _has_values(test, "tags_total")
+    if store:
+        lines.append(
+            f"{n_eval} test episodes per run; values are mean ± std over seeds of each seed's summary "
+            "(steps: episode length, unfinished episodes at the step limit; efficiency = expert_steps / max(steps, expert_steps), 0 if unfinished)."
+        )
+        columns = _store_columns()
+    else:
+        lines.append(
+            f"{n_eval} test episodes per run; values are mean ± std over seeds of each seed's summary "
+            "(success: info['is_success']; crash: crashed, or terminated without success; "
+            "'at end': the info value on an episode's last step; steps: episode length)."
+        )
+        columns = _generic_columns(test)
     header = (
-        "| algorithm | seeds | full-scan % | worst unscanned % | median steps | p95 steps | efficiency vs expert "
-        "| collisions / 1k steps | test return | training steps | wall time (s) |"
+        "| algorithm | seeds | " + " | ".join(c[0] for c in columns) + " | training steps | wall time (s) |"
     )
-    sep = "|" + "---|" * 11
+    sep = "|" + "---|" * (len(columns) + 4)
     algos = _algos_in(runs)
     budget = {a: [r["timesteps"] for r in runs if r["algo"] == a] for a in algos}
     walls = {a: [r["wall_time_s"] for r in runs if r["algo"] == a] for a in algos}
@@ -582,15 +648,14 @@ def write_table(out: Path, test: list[dict[str, Any]], runs: list[dict[str, Any]
             for r in rows:
                 per_seed[r["train_seed"]].append(_metrics_from_row(r))
             summaries = [evaluation.summarize(v) for v in per_seed.values()]
-
-            def col(key: str, summaries: list[dict[str, float]] = summaries) -> list[float]:
-                return [s[key] for s in summaries]
-
+            cells = [
+                _fmt([s.get(key, math.nan) for s in summaries], scale, digits)
+                for _, key, scale, digits in columns
+            ]
             lines.append(
-                f"| {algo} | {len(summaries) if algo != 'expert' else '-'} | {_fmt(col('full_scan_rate'), 100)} "
-                f"| {_fmt(col('worst_unscanned_pct'))} | {_fmt(col('median_steps'), digits=0)} | {_fmt(col('p95_steps'), digits=0)} "
-                f"| {_fmt(col('efficiency_vs_expert'), digits=2)} | {_fmt(col('collisions_per_1000_steps'), digits=2)} "
-                f"| {_fmt(col('mean_return'))} | {_fmt(budget.get(algo, [math.nan]), digits=0)} | {_fmt(walls.get(algo, [math.nan]), digits=0)} |"
+                f"| {algo} | {len(summaries) if algo != 'expert' else '-'} | "
+                + " | ".join(cells)
+                + f" | {_fmt(budget.get(algo, [math.nan]), digits=0)} | {_fmt(walls.get(algo, [math.nan]), digits=0)} |"
             )
     path = out / TABLE
     path.write_text("\n".join(lines) + "\n")

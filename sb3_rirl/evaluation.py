@@ -11,16 +11,23 @@ its length at the step limit), finished (``info["is_success"]``), tags read / to
 collisions, the expert's steps on the same seed and efficiency ``expert_steps / max(steps, expert_steps)``
 for a finished episode and 0 for an unfinished one (it did not do the job; :func:`efficiency`).
 Non-store environments have no tag keys: those columns and efficiency are NaN, finished is False.
+
+Generic per-episode extras: ``terminated`` (the episode ended by termination, not truncation) and every
+numeric scalar ``info`` key of the last step that is not one of the above (e.g. the racetrack's ``crashed``,
+``distance``, ``on_road``, ``speed``), kept in ``EpisodeMetrics.info`` and written as ``info.<key>`` CSV
+columns. :func:`summarize` adds ``mean_<key>`` for each, ``success_rate`` and, for an env that reports
+``crashed``, ``crash_rate`` (crashed at the end, or terminated without ``is_success``, e.g. off the road).
 """
 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 import os
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +37,11 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.utils import set_random_seed
 
 MODES = ("stochastic", "deterministic")
+INFO_PREFIX = "info."
+# info keys with their own columns, or not a per-episode quantity
+_OWN_INFO_KEYS = frozenset(
+    {"is_success", "tags_read", "tags_total", "unscanned_fraction", "collisions", "TimeLimit.truncated"}
+)
 
 
 @dataclass(frozen=True)
@@ -48,6 +60,42 @@ class EpisodeMetrics:
     collisions: float
     expert_steps: float = math.nan
     efficiency: float = math.nan
+    terminated: bool = False
+    info: dict[str, float] = field(default_factory=dict)
+
+    def row(self) -> dict[str, Any]:
+        """Flat CSV row: the fields, with ``info`` spread as ``info.<key>`` columns."""
+        d = asdict(self)
+        extras = d.pop("info")
+        return {**d, **{INFO_PREFIX + k: v for k, v in extras.items()}}
+
+    @classmethod
+    def from_row(cls, row: dict[str, Any]) -> EpisodeMetrics:
+        """Inverse of :meth:`row` (numbers parsed or not; missing new columns take their defaults)."""
+        values = {k: row[k] for k in cls.__dataclass_fields__ if k in row and k != "info"}
+        for k in ("episode", "seed", "steps"):
+            values[k] = int(values[k])
+        for k in ("finished", "terminated"):
+            if k in values:
+                values[k] = values[k] in (True, "True", 1, 1.0)
+        extras = {
+            k[len(INFO_PREFIX) :]: float(v)
+            for k, v in row.items()
+            if k.startswith(INFO_PREFIX) and v not in ("", None)
+        }
+        return cls(**values, info=extras)
+
+
+def episode_info(info: dict[str, Any]) -> dict[str, float]:
+    """The numeric scalar ``info`` entries of an episode's last step (bools as 0/1), own columns excluded."""
+    extras = {}
+    for key, value in info.items():
+        if key in _OWN_INFO_KEYS or not isinstance(key, str):
+            continue
+        arr = np.asarray(value) if isinstance(value, (bool, int, float, np.generic, np.ndarray)) else None
+        if arr is not None and arr.ndim == 0 and (arr.dtype.kind in "biuf"):
+            extras[key] = float(arr)
+    return extras
 
 
 def _info_float(info: dict[str, Any], key: str) -> float:
@@ -56,7 +104,13 @@ def _info_float(info: dict[str, Any], key: str) -> float:
 
 
 def _episode_metrics(
-    mode: str, episode: int, seed: int, ret: float, steps: int, info: dict[str, Any]
+    mode: str,
+    episode: int,
+    seed: int,
+    ret: float,
+    steps: int,
+    info: dict[str, Any],
+    terminated: bool = False,
 ) -> EpisodeMetrics:
     unscanned = _info_float(info, "unscanned_fraction")
     finished = info.get("is_success")
@@ -73,6 +127,8 @@ def _episode_metrics(
         tags_total=_info_float(info, "tags_total"),
         unscanned_pct=100.0 * unscanned,
         collisions=_info_float(info, "collisions"),
+        terminated=bool(terminated),
+        info=episode_info(info),
     )
 
 
@@ -140,7 +196,9 @@ def evaluate_model(
             observations[j] = obs_j
             if terminated or truncated:
                 ep = slot_episode[j]
-                results[ep] = _episode_metrics(mode, ep, seed + ep, returns[j], lengths[j], info)
+                results[ep] = _episode_metrics(
+                    mode, ep, seed + ep, returns[j], lengths[j], info, bool(terminated)
+                )
                 if bar is not None:
                     bar.update(1)
                 episode_start[j] = True
@@ -187,7 +245,7 @@ def evaluate_expert(
             ret += float(reward)
             steps += 1
             done = terminated or truncated
-        metrics = _episode_metrics("expert", i, seed + i, ret, steps, info)
+        metrics = _episode_metrics("expert", i, seed + i, ret, steps, info, bool(terminated))
         results.append(_with_efficiency(metrics, metrics.steps))
         if bar is not None:
             bar.update(1)
@@ -209,9 +267,7 @@ def efficiency(steps: float, expert_steps: float, finished: bool, is_store: bool
 
 def _with_efficiency(metrics: EpisodeMetrics, expert_steps: float) -> EpisodeMetrics:
     eff = efficiency(metrics.steps, expert_steps, metrics.finished, not math.isnan(metrics.tags_total))
-    return EpisodeMetrics(
-        **{**asdict(metrics), "expert_steps": float(expert_steps), "efficiency": float(eff)}
-    )
+    return dataclasses.replace(metrics, expert_steps=float(expert_steps), efficiency=float(eff))
 
 
 def add_expert_reference(
@@ -228,7 +284,8 @@ def summarize(episodes: Sequence[EpisodeMetrics]) -> dict[str, float]:
     full_scan_rate: fraction of episodes that read every tag; worst/mean_unscanned_pct; median/p95_steps over
     all episodes (unfinished ones at their length); median_steps_finished over finished ones;
     collisions_per_1000_steps = 1000 * total collisions / total steps; efficiency_vs_expert: mean of
-    ``expert_steps / max(steps, expert_steps)``; mean/std return.
+    ``expert_steps / max(steps, expert_steps)``; mean/std return. Generic: success_rate (``is_success``),
+    mean_<key> of every ``info`` extra, crash_rate where the env reports ``crashed``.
     """
     if not episodes:
         raise ValueError("no episodes to summarize")
@@ -255,7 +312,21 @@ def summarize(episodes: Sequence[EpisodeMetrics]) -> dict[str, float]:
         "efficiency_vs_expert": nan_or(np.mean, efficiency),
         "mean_return": float(returns.mean()),
         "std_return": float(returns.std()),
+        **_generic_summary(episodes, finished),
     }
+
+
+def _generic_summary(episodes: Sequence[EpisodeMetrics], finished: np.ndarray) -> dict[str, float]:
+    keys = sorted({k for e in episodes for k in e.info})
+    out = {"success_rate": float(finished.mean())}
+    for key in keys:
+        values = np.array([e.info.get(key, math.nan) for e in episodes], dtype=float)
+        values = values[~np.isnan(values)]
+        out[f"mean_{key}"] = float(values.mean()) if values.size else math.nan
+    if "crashed" in keys:
+        failed = [e.info.get("crashed", 0.0) > 0 or (e.terminated and not e.finished) for e in episodes]
+        out["crash_rate"] = float(np.mean(failed))
+    return out
 
 
 def evaluate(
@@ -329,12 +400,13 @@ def write_episodes_csv(
     path: str | os.PathLike, episodes: Sequence[EpisodeMetrics], extra: dict[str, Any] | None = None
 ) -> None:
     """Per-episode rows (``extra`` columns first, e.g. algo and seed in a comparison)."""
-    fields = [*(extra or {}), *EpisodeMetrics.__dataclass_fields__]
+    rows = [{**(extra or {}), **e.row()} for e in episodes]
+    fields = [*(extra or {}), *(k for k in EpisodeMetrics.__dataclass_fields__ if k != "info")]
+    fields += sorted({k for r in rows for k in r if k.startswith(INFO_PREFIX)})
     with open(path, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=fields)
+        writer = csv.DictWriter(f, fieldnames=fields, restval="")
         writer.writeheader()
-        for e in episodes:
-            writer.writerow({**(extra or {}), **asdict(e)})
+        writer.writerows(rows)
 
 
 def read_episodes_csv(path: str | os.PathLike) -> list[dict[str, Any]]:
@@ -344,7 +416,7 @@ def read_episodes_csv(path: str | os.PathLike) -> list[dict[str, Any]]:
         for row in csv.DictReader(f):
             parsed: dict[str, Any] = {}
             for k, v in row.items():
-                if k == "finished":
+                if k in ("finished", "terminated"):
                     parsed[k] = v == "True"
                 else:
                     try:
@@ -459,7 +531,7 @@ def record_frames(
         policy, batched = model, True
     frames = [np.asarray(env.render())]
     state, episode_start = None, np.ones(1, dtype=bool)
-    ret, steps, done, info = 0.0, 0, False, {}
+    ret, steps, done, info, terminated = 0.0, 0, False, {}, False
     while not done and (max_steps is None or steps < max_steps):
         model_obs = _stack([obs]) if batched else obs
         if batched and normalize_obs is not None:
@@ -473,7 +545,7 @@ def record_frames(
         frames.append(np.asarray(env.render()))
     env.close()
     mode = "expert" if model is None else ("deterministic" if deterministic else "stochastic")
-    return frames, _episode_metrics(mode, 0, seed, ret, steps, info)
+    return frames, _episode_metrics(mode, 0, seed, ret, steps, info, bool(terminated))
 
 
 def save_animation(frames: Sequence[np.ndarray], path: str | os.PathLike, fps: int = 30) -> Path:
