@@ -600,8 +600,8 @@ def _generic_columns(test: list[dict[str, Any]]) -> list[tuple[str, str, float, 
         if k.startswith(evaluation.INFO_PREFIX)
     )
     cols = [("success %", "success_rate", 100.0, 1)]
-    if "crashed" in keys:
-        cols.append(("crash %", "crash_rate", 100.0, 1))
+    if "crashed" in keys:  # crash % counts any unsuccessful termination (off the road too)
+        cols += [("crash %", "crash_rate", 100.0, 1), ("collision %", "mean_crashed", 100.0, 1)]
     cols += [(f"{k} at end (mean)", f"mean_{k}", 1.0, 1) for k in keys if k != "crashed"]
     cols += [("median steps", "median_steps", 1.0, 0), ("test return", "mean_return", 1.0, 1)]
     return cols
@@ -624,7 +624,8 @@ def write_table(out: Path, test: list[dict[str, Any]], runs: list[dict[str, Any]
     else:
         lines.append(
             f"{n_eval} test episodes per run; values are mean ± std over seeds of each seed's summary "
-            "(success: info['is_success']; crash: crashed, or terminated without success; "
+            "(success: info['is_success']; crash: crashed, or terminated without success, e.g. off the road; "
+            "collision: info['crashed'] on the last step; "
             "'at end': the info value on an episode's last step; steps: episode length)."
         )
         columns = _generic_columns(test)

@@ -327,3 +327,33 @@ def test_twin_expert_acts_from_the_unmasked_state(monkeypatch):
     assert np.abs(spy.seen[-1][0][[1, 3]]).min() > 0  # ... the twin's model saw them
     recorded = demos.record("CartPoleNoVel-v1", n_episodes=1, seed=0)  # the registered (twin) expert
     assert (recorded.observations[:, [1, 3]] == 0).all() and (recorded.actions == 1).all()
+
+
+def test_zoo_optimize_tunes_rirl(tmp_path, monkeypatch):
+    """rl-zoo3's -optimize works for our algorithms: a sampler is registered and a trial trains and reports."""
+    import optuna
+
+    from sb3_rirl import demos
+
+    monkeypatch.chdir(tmp_path)
+    demos.record("RFIDStoreSmall-v0", n_episodes=2, seed=0).save("demos.npz")
+    created: list[optuna.Study] = []
+    real_create_study = optuna.create_study
+
+    def create_study(*args, **kwargs):
+        created.append(real_create_study(*args, **kwargs))
+        return created[-1]
+
+    monkeypatch.setattr(optuna, "create_study", create_study)
+    train.main(
+        ["--algo", "rirl", "--env", "RFIDStoreSmall-v0", "-optimize", "--n-trials", "1", "--n-jobs", "1"]
+        + ["-n", "256", "--n-evaluations", "1", "--eval-episodes", "1", "--n-startup-trials", "1"]
+        + ["--num-threads", "1", "-f", "logs", "--seed", "0"]
+        + ["-params", "n_envs:2", "n_steps:64", "batch_size:64", "demonstrations:'demos.npz'"]
+        + ["policy_kwargs:dict(net_arch=[16],lstm_hidden_size=16)"]
+    )
+    (study,) = created
+    (trial,) = study.trials
+    assert trial.state == optuna.trial.TrialState.COMPLETE and np.isfinite(trial.value)
+    # sampled by the registered sampler: PPO-LSTM settings plus the adversarial ones
+    assert {"learning_rate", "n_steps_pow", "mu", "reward_form"} <= set(trial.params)
