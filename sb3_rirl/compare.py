@@ -321,7 +321,11 @@ def run_specs(
         if bar is None:
             return
         modes = info["summary"]
-        text = ", ".join(f"{m} full-scan {100 * s['full_scan_rate']:.0f}%" for m, s in modes.items())
+        text = ", ".join(
+            f"{m} {'success' if math.isnan(s['worst_unscanned_pct']) else 'full-scan'} "
+            f"{100 * s['full_scan_rate']:.0f}%"
+            for m, s in modes.items()
+        )
         bar.write(f"done {spec.name}: {info['wall_time_s']:.0f} s, {text}")
         bar.update(1)
 
