@@ -95,3 +95,6 @@ CartPoleNoVel-v1:
 RacetrackNoVel-v0:
   <<: *store
   demonstrations: {expert: scripted, episodes: 20}
+  # -log(1 - D) >= 0, not the paper's log D <= 0: the racetrack terminates on failure, and a negative
+  # per-step reward taught every learner to leave the road at step 2 (docs/highway.md, Comparison)
+  reward_form: neg_log_1m_d
