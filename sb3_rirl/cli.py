@@ -134,6 +134,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     cp.add_argument("-tb", "--tensorboard-log", default="", help="TensorBoard log folder")
     cp.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+    _env_kwargs(cp)
     _add_mode(cp, "both")
 
     pl = sub.add_parser("plot", help="redraw Figs 6-8 and the table from a comparison's CSVs")
@@ -214,6 +215,7 @@ def _compare(args: argparse.Namespace) -> int:
         eval_modes=_modes(args),
         n_eval_envs=args.n_eval_envs,
         tensorboard_log=args.tensorboard_log,
+        env_kwargs=args.env_kwargs,
     )
     print(Path(paths[compare.TABLE]).read_text())
     for name, path in paths.items():

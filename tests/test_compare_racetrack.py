@@ -31,19 +31,24 @@ TINY = {
 
 @pytest.fixture(scope="module")
 def finished(tmp_path_factory):
+    """A tiny comparison through the command line, with the horizon shortened by ``--env-kwargs``."""
+    from sb3_rirl import cli
+
     out = tmp_path_factory.mktemp("racetrack")
-    compare.compare(
-        ENV_ID,
-        ["ppo_lstm", "rirl"],
-        out,
-        seeds=1,
-        timesteps=128,
-        jobs=1,
-        progress=False,
-        params=TINY,
-        eval_episodes=3,
-        env_kwargs={"horizon": HORIZON},
-    )
+    params = [f"{k}:{v!r}" if not isinstance(v, dict) else f"{k}:dict(**{v!r})" for k, v in TINY.items()]
+    argv = ["compare", "--env", ENV_ID, "--algos", "ppo_lstm", "rirl", "--seeds", "1", "--timesteps", "128"]
+    argv += [
+        "--jobs",
+        "1",
+        "-q",
+        "--eval-episodes",
+        "3",
+        "--out",
+        str(out),
+        "--env-kwargs",
+        f"horizon:{HORIZON}",
+    ]
+    assert cli.main([*argv, "-params", *params]) == 0
     return out
 
 
