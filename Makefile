@@ -20,8 +20,9 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 demo: $(STAMP)
-	# a short comparison of PPO, GAIL, IADRL and RIRL on the small store; prints the table and figure paths
-	$(VENV)/bin/rirl compare --env RFIDStoreSmall-v0 --algos ppo gail iadrl rirl --seeds 2 --timesteps 32768 \
+	# a short comparison of PPO, GAIL, IADRL, RIRL (paper settings) and RIRL (tuned) on the small store;
+	# prints the table and figure paths
+	$(VENV)/bin/rirl compare --env RFIDStoreSmall-v0 --algos ppo gail iadrl rirl rirl_tuned --seeds 2 --timesteps 32768 \
 		--eval-episodes 30 --out runs/demo
 
 test: $(STAMP)

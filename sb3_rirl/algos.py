@@ -13,8 +13,11 @@ from sb3_rirl.rirl import RIRL
 __all__ = ["ALGOS"]
 
 #: The paper's four methods plus the recurrent baseline: RIRL, IADRL, GAIL, PPO and RecurrentPPO.
+#: ``rirl_tuned`` is RIRL with the best settings measured (``hyperparams/rirl_tuned.yml``, docs/results.md);
+#: ``rirl`` keeps the paper's.
 ALGOS: dict[str, type[BaseAlgorithm]] = {
     "rirl": RIRL,
+    "rirl_tuned": RIRL,
     "iadrl": IADRL,
     "gail": GAIL,
     "ppo": PPO,

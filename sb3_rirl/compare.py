@@ -589,6 +589,7 @@ def _store_columns() -> list[tuple[str, str, float, int]]:
         ("full-scan %", "full_scan_rate", 100.0, 1),
         ("worst unscanned %", "worst_unscanned_pct", 1.0, 1),
         ("median steps", "median_steps", 1.0, 0),
+        ("median steps (finished)", "median_steps_finished", 1.0, 0),
         ("p95 steps", "p95_steps", 1.0, 0),
         ("efficiency vs expert", "efficiency_vs_expert", 1.0, 2),
         ("collisions / 1k steps", "collisions_per_1000_steps", 1.0, 2),
@@ -612,7 +613,8 @@ def _generic_columns(test: list[dict[str, Any]]) -> list[tuple[str, str, float, 
 
 
 def write_table(out: Path, test: list[dict[str, Any]], runs: list[dict[str, Any]], title: str) -> Path:
-    """Markdown table per evaluation mode: per-seed summaries, mean ± std over seeds.
+    """Markdown table per evaluation mode: per-seed summaries, mean ± std over seeds (store envs: and
+    each seed's full-scan rate, in seed order).
 
     Store columns for an env with tag data, else success / crash rate / episode-end info numbers.
     """
@@ -633,10 +635,13 @@ def write_table(out: Path, test: list[dict[str, Any]], runs: list[dict[str, Any]
             "'at end': the info value on an episode's last step; steps: episode length)."
         )
         columns = _generic_columns(test)
+    per_seed_col = " full-scan % per seed |" if store else ""
     header = (
-        "| algorithm | seeds | " + " | ".join(c[0] for c in columns) + " | training steps | wall time (s) |"
+        "| algorithm | seeds | "
+        + " | ".join(c[0] for c in columns)
+        + f" |{per_seed_col} training steps | wall time (s) |"
     )
-    sep = "|" + "---|" * (len(columns) + 4)
+    sep = "|" + "---|" * (len(columns) + 4 + int(store))
     algos = _algos_in(runs)
     budget = {a: [r["timesteps"] for r in runs if r["algo"] == a] for a in algos}
     walls = {a: [r["wall_time_s"] for r in runs if r["algo"] == a] for a in algos}
@@ -652,11 +657,16 @@ def write_table(out: Path, test: list[dict[str, Any]], runs: list[dict[str, Any]
             per_seed = defaultdict(list)
             for r in rows:
                 per_seed[r["train_seed"]].append(_metrics_from_row(r))
-            summaries = [evaluation.summarize(v) for v in per_seed.values()]
+            summaries = [
+                evaluation.summarize(per_seed[k])
+                for k in sorted(per_seed, key=lambda k: (len(str(k)), str(k)))
+            ]
             cells = [
                 _fmt([s.get(key, math.nan) for s in summaries], scale, digits)
                 for _, key, scale, digits in columns
             ]
+            if store:  # the spread behind the mean ± std, seed by seed
+                cells.append(" / ".join(f"{100 * s['full_scan_rate']:.0f}" for s in summaries))
             lines.append(
                 f"| {algo} | {len(summaries) if algo != 'expert' else '-'} | "
                 + " | ".join(cells)

@@ -27,7 +27,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 
 HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
 #: algorithms that take demonstrations and the adversarial keys
-ADVERSARIAL_ALGOS = ("rirl", "iadrl", "gail")
+ADVERSARIAL_ALGOS = ("rirl", "rirl_tuned", "iadrl", "gail")
 
 
 def _adversarial_keys() -> tuple[str, ...]:
@@ -245,7 +245,12 @@ def _adversarial_converter(sampled: dict[str, Any]) -> dict[str, Any]:
     return convert_onpolicy_params(sampled)  # mu / reward_form pass through unchanged
 
 
-_SAMPLER_BASE = {"rirl": ("ppo_lstm", True), "iadrl": ("ppo", True), "gail": ("ppo", False)}
+_SAMPLER_BASE = {
+    "rirl": ("ppo_lstm", True),
+    "rirl_tuned": ("ppo_lstm", True),
+    "iadrl": ("ppo", True),
+    "gail": ("ppo", False),
+}
 
 
 # -------------------------------------------------------------------------------------- NoVel twin experts

@@ -7,6 +7,7 @@ import json
 import shutil
 
 import gymnasium as gym
+import numpy as np
 import pytest
 
 from sb3_rirl import cli, compare, evaluation
@@ -98,6 +99,27 @@ def test_compare_writes_every_artefact(finished):
     table = (out / compare.TABLE).read_text()
     assert "## stochastic actions" in table and "## deterministic actions" in table
     assert "| rirl | 2 |" in table and "| expert | - | 100.0" in table
+
+
+def test_table_lists_each_seeds_full_scan_rate(finished):
+    with open(finished / "evaluation.csv") as f:
+        test = list(csv.DictReader(f))
+    lines = (finished / compare.TABLE).read_text().splitlines()
+    header = next(line for line in lines if line.startswith("| algorithm"))
+    column = [c.strip() for c in header.strip("|").split("|")].index("full-scan % per seed")
+    stochastic = lines.index("## stochastic actions")
+    for algo in ("ppo", "rirl"):
+        row = next(line for line in lines[stochastic:] if line.startswith(f"| {algo} |"))
+        cell = [c.strip() for c in row.strip("|").split("|")][column]
+        expected = []
+        for seed in ("0", "1"):
+            rows = [
+                r for r in test if r["algo"] == algo and r["train_seed"] == seed and r["mode"] == "stochastic"
+            ]
+            expected.append(
+                f"{100 * np.mean([evaluation.EpisodeMetrics.from_row(r).finished for r in rows]):.0f}"
+            )
+        assert cell == " / ".join(expected)
 
 
 def test_compare_resumes_without_retraining(finished, tiny):

@@ -14,7 +14,7 @@ import pytest
 
 from sb3_rirl import enjoy, train, zoo
 
-ALGOS = ("ppo", "ppo_lstm", "rirl", "iadrl", "gail")
+ALGOS = ("ppo", "ppo_lstm", "rirl", "rirl_tuned", "iadrl", "gail")
 STORE_IDS = ("RFIDStoreSmall-v0", "RFIDStoreMedium-v0", "RFIDStore-v0", "RFIDStoreDynamic-v0")
 NOVEL_IDS = ("CartPoleNoVel-v1", "PendulumNoVel-v1")
 # settings that must agree across algorithms for the comparison to be fair
@@ -98,12 +98,35 @@ def test_fair_comparison_basic_settings_agree(env_id):
         assert len({repr(v) for v in values.values()}) == 1, f"{env_id}: {key} differs: {values}"
     # the recurrent pair and the memoryless trio share their network sizes too
     if env_id in STORE_IDS:
-        assert entries["rirl"]["policy_kwargs"] == entries["ppo_lstm"]["policy_kwargs"]
+        assert (
+            entries["rirl"]["policy_kwargs"]
+            == entries["rirl_tuned"]["policy_kwargs"]
+            == entries["ppo_lstm"]["policy_kwargs"]
+        )
         assert (
             entries["iadrl"]["policy_kwargs"]
             == entries["gail"]["policy_kwargs"]
             == entries["ppo"]["policy_kwargs"]
         )
+
+
+def test_rirl_tuned_changes_only_the_adversarial_and_bc_settings():
+    tuned, paper = (zoo.read_hyperparams_file(zoo.hyperparams_path(a)) for a in ("rirl_tuned", "rirl"))
+    assert set(tuned) == set(paper)
+    for env_id in paper:
+        keys = set(tuned[env_id]) | set(paper[env_id])
+        differ = {k for k in keys if tuned[env_id].get(k) != paper[env_id].get(k)}
+        assert differ <= set(zoo.ADVERSARIAL_KEYS), (
+            f"{env_id}: rirl_tuned changes {differ - set(zoo.ADVERSARIAL_KEYS)}"
+        )
+    assert tuned["RFIDStoreSmall-v0"]["bc_coef"] > 0 and paper["RFIDStoreSmall-v0"].get("bc_coef", 0) == 0
+
+
+def test_adversarial_algos_are_the_adversarial_classes():
+    from sb3_rirl.algos import ALGOS as REGISTRY
+    from sb3_rirl.gail_recurrent import AdversarialMixin
+
+    assert set(zoo.ADVERSARIAL_ALGOS) == {n for n, c in REGISTRY.items() if issubclass(c, AdversarialMixin)}
 
 
 def test_novel_lstm_entries_are_rl_zoo3s():

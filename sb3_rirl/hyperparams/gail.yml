@@ -49,7 +49,9 @@ CartPoleNoVel-v1:
   learning_rate: lin_0.001
   clip_range: lin_0.2
   policy_kwargs: "dict(ortho_init=False, activation_fn=nn.ReLU, net_arch=dict(pi=[64], vf=[64]))"
-  reward_form: log_d
+  # -log(1 - D) >= 0: CartPole terminates on failure, and log D <= 0 per step rewards falling early
+  # (measured: GAIL with log D returned 9.3-10.2 of 500, docs/results.md, GAIL side by side)
+  reward_form: neg_log_1m_d
   discriminator_kwargs: *disc
   demonstrations: &novel-demos {expert: scripted, episodes: 20}
 

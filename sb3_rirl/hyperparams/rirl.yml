@@ -86,7 +86,9 @@ CartPoleNoVel-v1:
   clip_range: lin_0.2
   policy_kwargs: *novel-policy
   mu: 0.5
-  reward_form: log_d
+  # -log(1 - D) >= 0: CartPole terminates on failure, and log D <= 0 per step rewards falling early
+  # (measured: GAIL with log D returned 9.3-10.2 of 500, docs/results.md, GAIL side by side)
+  reward_form: neg_log_1m_d
   discriminator_kwargs: *disc
   demonstrations: *novel-demos
 
