@@ -41,7 +41,14 @@ def params_equal(a: th.nn.Module, b: th.nn.Module) -> bool:
 
 
 def test_algos_registry():
-    assert ALGOS == {"rirl": RIRL, "iadrl": IADRL, "gail": GAIL, "ppo": PPO, "ppo_lstm": RecurrentPPO}
+    assert ALGOS == {
+        "rirl": RIRL,
+        "rirl_tuned": RIRL,
+        "iadrl": IADRL,
+        "gail": GAIL,
+        "ppo": PPO,
+        "ppo_lstm": RecurrentPPO,
+    }
     assert RIRL.policy_aliases["MlpLstmPolicy"] is MlpLstmPolicy
     assert RIRL.policy_aliases["MultiInputLstmPolicy"] is MultiInputLstmPolicy
 
