@@ -41,14 +41,14 @@ def params_equal(a: th.nn.Module, b: th.nn.Module) -> bool:
 
 
 def test_algos_registry():
-    assert ALGOS == {
-        "rirl": RIRL,
-        "rirl_tuned": RIRL,
-        "iadrl": IADRL,
-        "gail": GAIL,
-        "ppo": PPO,
-        "ppo_lstm": RecurrentPPO,
-    }
+    assert set(ALGOS) == {"rirl", "rirl_tuned", "iadrl", "gail", "ppo", "ppo_lstm"}
+    assert ALGOS["rirl"] is ALGOS["rirl_tuned"] is RIRL  # two YAML files, one class
+    assert (ALGOS["iadrl"], ALGOS["gail"], ALGOS["ppo"], ALGOS["ppo_lstm"]) == (
+        IADRL,
+        GAIL,
+        PPO,
+        RecurrentPPO,
+    )
     assert RIRL.policy_aliases["MlpLstmPolicy"] is MlpLstmPolicy
     assert RIRL.policy_aliases["MultiInputLstmPolicy"] is MultiInputLstmPolicy
 
