@@ -33,6 +33,7 @@ import math
 import multiprocessing
 import os
 import shutil
+import threading
 import time
 from collections import defaultdict
 from collections.abc import Sequence
@@ -299,6 +300,31 @@ def make_specs(
     return specs
 
 
+def _exit_with_parent(parent_pid: int, poll_s: float = 0.5) -> None:
+    """Pool-worker initializer: exit as soon as the parent (``rirl compare``) is gone.
+
+    A killed compare would otherwise leave its workers training, and even taking the next queued spec, so
+    that a restarted compare could have two processes writing one run folder.
+    """
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(poll_s)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
+def worker_pool(jobs: int) -> ProcessPoolExecutor:
+    """``jobs`` spawned worker processes that exit when this process dies."""
+    return ProcessPoolExecutor(
+        max_workers=jobs,
+        mp_context=multiprocessing.get_context("spawn"),
+        initializer=_exit_with_parent,
+        initargs=(os.getpid(),),
+    )
+
+
 def run_specs(
     specs: Sequence[RunSpec], out: str | os.PathLike, jobs: int | None = None, progress: bool = True
 ) -> list[RunSpec]:
@@ -334,8 +360,7 @@ def run_specs(
             for spec in todo:
                 report(spec, train_and_evaluate(spec, out))
         else:
-            context = multiprocessing.get_context("spawn")
-            with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+            with worker_pool(jobs) as pool:
                 futures = {pool.submit(train_and_evaluate, spec, str(out)): spec for spec in todo}
                 for future in as_completed(futures):
                     report(futures[future], future.result())
