@@ -31,7 +31,6 @@ from typing import Any
 
 import numpy as np
 import torch as th
-import yaml
 from rl_zoo3.utils import linear_schedule
 from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env
@@ -56,9 +55,8 @@ PPO_KEYS = (
 
 def packaged_settings(env_id: str) -> dict[str, Any]:
     """The packaged ``gail.yml`` entry of ``env_id``."""
-    path = Path(sb3_rirl.__file__).parent / "hyperparams" / "gail.yml"
-    with open(path) as f:
-        entries = yaml.safe_load(f)
+    path = sb3_rirl.zoo.hyperparams_path("gail")
+    entries = sb3_rirl.zoo.read_hyperparams_file(path)
     if env_id not in entries:
         raise ValueError(f"{env_id} has no entry in {path}; known: {sorted(entries)}")
     return dict(entries[env_id])

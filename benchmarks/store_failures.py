@@ -34,8 +34,8 @@ def episode_record(model: object, env: gym.Env, seed: int, deterministic: bool) 
             read_before, last_new = info["tags_read"], steps
         if terminated or truncated:
             break
-    per_rack = base.snapshot().tags_read.sum(axis=1)
-    full = base.snapshot().tags_read.shape[1]
+    tags_read = base.snapshot().tags_read  # (racks, tags per rack)
+    per_rack, full = tags_read.sum(axis=1), tags_read.shape[1]
     return {
         "finished": float(terminated),
         "steps": float(steps),

@@ -682,10 +682,7 @@ def write_table(out: Path, test: list[dict[str, Any]], runs: list[dict[str, Any]
             per_seed = defaultdict(list)
             for r in rows:
                 per_seed[r["train_seed"]].append(_metrics_from_row(r))
-            summaries = [
-                evaluation.summarize(per_seed[k])
-                for k in sorted(per_seed, key=lambda k: (len(str(k)), str(k)))
-            ]
+            summaries = [evaluation.summarize(per_seed[k]) for k in sorted(per_seed)]
             cells = [
                 _fmt([s.get(key, math.nan) for s in summaries], scale, digits)
                 for _, key, scale, digits in columns

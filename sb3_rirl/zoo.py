@@ -26,8 +26,6 @@ import yaml
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
-#: algorithms that take demonstrations and the adversarial keys
-ADVERSARIAL_ALGOS = ("rirl", "rirl_tuned", "iadrl", "gail")
 
 
 def _adversarial_keys() -> tuple[str, ...]:
@@ -65,6 +63,16 @@ def local_algos() -> dict[str, type[BaseAlgorithm]]:
 
         return {"ppo": PPO, "ppo_lstm": RecurrentPPO}
     return dict(ALGOS)
+
+
+def _adversarial_algos() -> tuple[str, ...]:
+    from sb3_rirl.gail_recurrent import AdversarialMixin
+
+    return tuple(name for name, cls in local_algos().items() if issubclass(cls, AdversarialMixin))
+
+
+#: algorithms that take demonstrations and the adversarial keys (the registry's adversarial classes)
+ADVERSARIAL_ALGOS = _adversarial_algos()
 
 
 def get_algo(name: str) -> type[BaseAlgorithm]:
