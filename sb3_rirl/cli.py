@@ -122,6 +122,13 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--eval-seed", type=int, default=10_000)
     cp.add_argument("--n-eval-envs", type=int, default=8)
     cp.add_argument(
+        "--eval-freq",
+        type=int,
+        default=0,
+        help="learning curves: evaluate every N env steps during training (0: off); curves.csv, fig_curves.png",
+    )
+    cp.add_argument("--curve-episodes", type=int, default=20, help="test episodes per curve point and mode")
+    cp.add_argument(
         "--conf-dir", default=None, help="folder with <algo>.yml files (default: the packaged ones)"
     )
     cp.add_argument(
@@ -216,6 +223,8 @@ def _compare(args: argparse.Namespace) -> int:
         n_eval_envs=args.n_eval_envs,
         tensorboard_log=args.tensorboard_log,
         env_kwargs=args.env_kwargs,
+        eval_freq=args.eval_freq,
+        curve_episodes=args.curve_episodes,
     )
     print(Path(paths[compare.TABLE]).read_text())
     for name, path in paths.items():

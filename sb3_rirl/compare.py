@@ -48,6 +48,8 @@ from sb3_rirl import evaluation, zoo
 
 FIGURES = ("fig6_training_reward.png", "fig7_training_steps.png", "fig8_unscanned_cdf.png")
 TABLE = "results.md"
+CURVE = "curve.csv"  # a run's learning curve; OUT/curves.csv merges them
+CURVE_FIGURE = "fig_curves.png"
 # Fig 8 candidates, first with data wins: (evaluation.csv column, file, x label, title); the store's first
 CDF_METRICS = (
     ("unscanned_pct", FIGURES[2], "unscanned tags (%)", "unscanned-tag percentage"),
@@ -71,6 +73,8 @@ class RunSpec:
     n_eval_envs: int = 8
     tensorboard_log: str = ""
     env_kwargs: dict[str, Any] = field(default_factory=dict)  # for training and testing (e.g. horizon)
+    eval_freq: int = 0  # > 0: a learning-curve point every eval_freq env steps (curve.csv)
+    curve_episodes: int = 20  # test episodes per curve point and mode
 
     @property
     def name(self) -> str:
@@ -85,6 +89,8 @@ class RunSpec:
             d["env_kwargs"] = {k: repr(v) for k, v in sorted(self.env_kwargs.items())}
         else:  # absent when empty: fingerprints of earlier runs stay valid
             del d["env_kwargs"]
+        if not self.eval_freq:  # likewise for runs without a learning curve
+            del d["eval_freq"], d["curve_episodes"]
         return d
 
 
@@ -168,6 +174,19 @@ def train_and_evaluate(spec: RunSpec, out: str | os.PathLike) -> dict[str, Any]:
         results = manager.setup_experiment()
         assert results is not None
         model, _ = results
+        if spec.eval_freq:
+            manager.callbacks.append(
+                evaluation.EvaluationCurveCallback(
+                    spec.env_id,
+                    spec.eval_freq,
+                    spec.curve_episodes,
+                    spec.eval_seed,
+                    spec.eval_modes,
+                    spec.n_eval_envs,
+                    dict(spec.env_kwargs) or None,
+                    folder / CURVE,
+                )  # fmt: skip
+            )
         manager.learn(model)  # rl-zoo3 swallows KeyboardInterrupt here ...
         manager.save_trained_model(model)
     if model.num_timesteps < spec.timesteps:  # ... so an interrupted run must not be marked done
@@ -247,6 +266,8 @@ def make_specs(
     n_eval_envs: int = 8,
     tensorboard_log: str = "",
     env_kwargs: dict[str, Any] | None = None,
+    eval_freq: int = 0,
+    curve_episodes: int = 20,
 ) -> list[RunSpec]:
     """One spec per (algorithm, seed); checks algorithms, env id and YAML before anything trains.
 
@@ -264,6 +285,10 @@ def make_specs(
         raise ValueError(f"unknown algorithm(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
     if not algos:
         raise ValueError("no algorithms to compare")
+    if isinstance(eval_freq, bool) or not isinstance(eval_freq, int) or eval_freq < 0:
+        raise ValueError(f"eval_freq must be an integer >= 0 (0: no learning curve), got {eval_freq!r}")
+    if isinstance(curve_episodes, bool) or not isinstance(curve_episodes, int) or curve_episodes < 1:
+        raise ValueError(f"curve_episodes must be a positive integer, got {curve_episodes!r}")
     seed_list = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
     if not seed_list:
         raise ValueError("no seeds")
@@ -295,6 +320,8 @@ def make_specs(
                     n_eval_envs,
                     tensorboard_log,
                     dict(env_kwargs or {}),
+                    int(eval_freq),
+                    int(curve_episodes),
                 )
             )
     return specs
@@ -402,7 +429,7 @@ def collect(out: str | os.PathLike, specs: Sequence[RunSpec]) -> None:
     out = Path(out)
     first = specs[0]
     expert = expert_reference(out, first.env_id, first.eval_episodes, first.eval_seed, first.env_kwargs)
-    training, test, runs = [], [], []
+    training, test, runs, curves = [], [], [], []
     fields = [k for k in evaluation.EpisodeMetrics.__dataclass_fields__ if k != "info"]
     for spec in specs:
         folder = run_dir(out, spec)
@@ -416,6 +443,10 @@ def collect(out: str | os.PathLike, specs: Sequence[RunSpec]) -> None:
         if expert:
             episodes = evaluation.add_expert_reference(episodes, expert)
         test.extend({"algo": spec.algo, "train_seed": spec.seed, **e.row()} for e in episodes)
+        if (folder / CURVE).is_file():
+            curves.extend(
+                {"algo": spec.algo, "train_seed": spec.seed, **r} for r in _read_rows(folder / CURVE)
+            )
         info = json.loads((folder / "summary.json").read_text())
         runs.append(
             {
@@ -434,6 +465,8 @@ def collect(out: str | os.PathLike, specs: Sequence[RunSpec]) -> None:
     )
     _write_rows(out / "evaluation.csv", test, ["algo", "train_seed", *fields])
     _write_rows(out / "runs.csv", runs, ["algo", "train_seed", "timesteps", "wall_time_s"])
+    if curves:
+        _write_rows(out / "curves.csv", curves, ["algo", "train_seed", *evaluation.CURVE_FIELDS])
 
 
 def compare(
@@ -548,8 +581,70 @@ def plot(out: str | os.PathLike) -> dict[str, Path]:
 
     name, path = _cdf_figure(plt, out, test, algos, title)
     paths[name] = path
+    if (out / "curves.csv").is_file():
+        curves = _read_rows(out / "curves.csv")
+        paths[CURVE_FIGURE] = curve_figure(plt, curves, out / CURVE_FIGURE, title)
     paths[TABLE] = write_table(out, test, runs, title)
     return paths
+
+
+# Student t 0.975 quantiles for 1..30 degrees of freedom (beyond: the normal's 1.960)
+_T975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145,
+         2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048,
+         2.045, 2.042)  # fmt: skip
+
+
+def t_quantile_975(dof: int) -> float:
+    """The two-sided 95 % Student t quantile for ``dof`` degrees of freedom."""
+    if dof < 1:
+        raise ValueError(f"need at least 1 degree of freedom, got {dof}")
+    return _T975[dof - 1] if dof <= len(_T975) else 1.960
+
+
+def curve_summary(
+    curves: list[dict[str, Any]], key: str = "mean_return"
+) -> dict[tuple[str, str], dict[str, Any]]:
+    """Per (algo, mode): the evaluation steps and, over seeds, the mean of ``key`` and its 95 % interval
+    (Student t over the seeds' values at each point; a point counts only where every seed has it)."""
+    by: dict[tuple[str, str], dict[int, dict[int, float]]] = defaultdict(lambda: defaultdict(dict))
+    for r in curves:
+        by[(r["algo"], r["mode"])][int(r["timesteps"])][int(r["train_seed"])] = float(r[key])
+    out: dict[tuple[str, str], dict[str, Any]] = {}
+    for group, points in by.items():
+        n_seeds = max(len(v) for v in points.values())
+        steps = sorted(t for t, v in points.items() if len(v) == n_seeds)
+        values = np.array([[points[t][s] for s in sorted(points[t])] for t in steps])  # (points, seeds)
+        mean = values.mean(axis=1)
+        if n_seeds > 1:
+            half = t_quantile_975(n_seeds - 1) * values.std(axis=1, ddof=1) / np.sqrt(n_seeds)
+        else:
+            half = np.zeros_like(mean)
+        out[group] = {"timesteps": np.array(steps), "values": values, "mean": mean, "low": mean - half,
+                      "high": mean + half, "n_seeds": n_seeds}  # fmt: skip
+    return out
+
+
+def curve_figure(
+    plt: Any, curves: list[dict[str, Any]], path: Path, title: str, key: str = "mean_return"
+) -> Path:
+    """Learning curves: ``key`` at each evaluation point, mean and 95 % interval over seeds, one panel per mode."""
+    summary = curve_summary(curves, key)
+    modes = [m for m in evaluation.MODES if any(g[1] == m for g in summary)]
+    fig, axes = plt.subplots(1, len(modes), figsize=(6.5 * len(modes), 4.5), squeeze=False)
+    for ax, mode in zip(axes[0], modes, strict=True):
+        for (algo, m), s in summary.items():
+            if m != mode:
+                continue
+            ax.plot(s["timesteps"], s["mean"], label=f"{algo} ({s['n_seeds']} seeds)")
+            ax.fill_between(s["timesteps"], s["low"], s["high"], alpha=0.2)
+        ax.set_xlabel("env steps")
+        ax.set_ylabel(key.replace("_", " "))
+        ax.set_title(f"{title}: {mode} (mean, 95 % interval over seeds)")
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
 
 
 def _has_values(test: list[dict[str, Any]], key: str) -> bool:

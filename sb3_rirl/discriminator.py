@@ -247,3 +247,41 @@ class RecurrentDiscriminator(Discriminator):
         assert state is not None, "the recurrent discriminator needs a state (initial_state(n_envs))"
         out, new_state = process_sequence(features, state, episode_starts, self.lstm)
         return self.head(out).squeeze(-1), new_state
+
+    def bounded_logits(
+        self, features: th.Tensor, episode_starts: th.Tensor, n_history: int, context: int, stride: int = 1
+    ) -> th.Tensor:
+        """Logits of the last ``T`` steps of each sequence, each from a context of at most ``context`` steps.
+
+        The steps are scored in blocks of ``stride``: each block from one window of ``context`` steps that
+        ends at the block's last step and starts from a zero state (reset again at episode starts), the
+        context D is trained on. Every step thus sees between ``context - stride + 1`` and ``context``
+        steps of its episode (fewer near the episode's start); ``stride=1`` is the exact sliding window.
+
+        :param features: ``(n_seq, n_history + T, input_dim)``: ``n_history`` steps that precede the scored
+            ones (they are only context), then the ``T`` steps to score
+        :param episode_starts: ``(n_seq, n_history + T)``, 1 at the first step of an episode
+        :param n_history: leading steps of context; must be at least ``context - stride``
+        :return: logits ``(n_seq, T)``
+        """
+        n_seq, total, n_features = features.shape
+        n_steps = total - n_history
+        if not 1 <= stride <= context or n_history < context - stride or n_steps < 1:
+            raise ValueError(
+                f"bounded_logits needs 1 <= stride ({stride}) <= context ({context}), n_history ({n_history}) "
+                f">= context - stride and at least one step to score (got {n_steps})"
+            )
+        ends = np.minimum(np.arange(1, -(-n_steps // stride) + 1) * stride, n_steps)  # exclusive, per block
+        index = th.as_tensor(n_history + ends[:, None] - context + np.arange(context)[None, :])
+        windows = features[:, index].reshape(-1, n_features)  # (n_seq * n_blocks * context, F)
+        starts = episode_starts[:, index].clone()
+        starts[..., 0] = 1.0  # every window from a zero state
+        n_windows = n_seq * len(ends)
+        state = self.initial_state(n_windows, features.device)
+        out, _ = process_sequence(windows, state, starts.reshape(-1), self.lstm)
+        logits = self.head(out).squeeze(-1).reshape(n_seq, len(ends), context)
+        # step j lies in block j // stride, at position context - (end of its block - j) of its window
+        step = np.arange(n_steps)
+        block = step // stride
+        position = context - (ends[block] - step)
+        return logits[:, th.as_tensor(block), th.as_tensor(position)]

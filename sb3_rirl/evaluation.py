@@ -34,6 +34,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import set_random_seed
 
 MODES = ("stochastic", "deterministic")
@@ -578,3 +579,88 @@ def save_animation(frames: Sequence[np.ndarray], path: str | os.PathLike, fps: i
     else:
         raise ValueError(f"unsupported animation format {suffix!r}: use .gif or .mp4")
     return path
+
+
+# ------------------------------------------------------------------------------------------------ curves
+#: columns of a learning-curve CSV (``curve.csv`` of a run): one row per evaluation point and mode
+CURVE_FIELDS = (
+    "timesteps",
+    "mode",
+    "n_episodes",
+    "mean_return",
+    "std_return",
+    "full_scan_rate",
+    "success_rate",
+)
+
+
+class EvaluationCurveCallback(BaseCallback):
+    """Evaluates the model every ``eval_freq`` env steps (and at the end) on the same test seeds, for
+    learning curves: one row per point and mode in ``rows`` (and appended to ``path`` when given).
+
+    The evaluation leaves the global random streams as they were, so training is unchanged by it.
+
+    :param env_id: test env id; ``env_kwargs`` as for training
+    :param eval_freq: env steps between points (counted over all training envs)
+    :param n_episodes: episodes per point and mode, seeds ``seed .. seed + n_episodes - 1``
+    """
+
+    def __init__(
+        self,
+        env_id: str,
+        eval_freq: int,
+        n_episodes: int = 20,
+        seed: int = 10_000,
+        modes: Sequence[str] = MODES,
+        n_envs: int = 8,
+        env_kwargs: dict[str, Any] | None = None,
+        path: str | os.PathLike | None = None,
+    ) -> None:
+        super().__init__()
+        if isinstance(eval_freq, bool) or not isinstance(eval_freq, int) or eval_freq < 1:
+            raise ValueError(f"eval_freq must be a positive integer, got {eval_freq!r}")
+        if isinstance(n_episodes, bool) or not isinstance(n_episodes, int) or n_episodes < 1:
+            raise ValueError(f"n_episodes must be a positive integer, got {n_episodes!r}")
+        self.env_id, self.eval_freq, self.n_episodes, self.seed = env_id, eval_freq, n_episodes, seed
+        self.modes, self.n_envs, self.env_kwargs = tuple(modes), n_envs, env_kwargs
+        self.path = None if path is None else Path(path)
+        self.rows: list[dict[str, Any]] = []
+        self._next = eval_freq
+
+    def _evaluate(self) -> None:
+        from sb3_rirl.seeding import global_rng_preserved
+
+        vec_normalize = self.model.get_vec_normalize_env()
+        normalize = None if vec_normalize is None else vec_normalize.normalize_obs
+        with global_rng_preserved():
+            _, summaries = evaluate(
+                self.model, self.env_id, self.n_episodes, self.seed, self.modes, self.n_envs,
+                self.env_kwargs, normalize, with_expert=False,
+            )  # fmt: skip
+        rows = [
+            {
+                "timesteps": int(self.num_timesteps),
+                "mode": mode,
+                **{k: summaries[mode][k] for k in CURVE_FIELDS[2:]},
+            }
+            for mode in self.modes
+        ]
+        self.rows.extend(rows)
+        if self.path is not None:
+            new = not self.path.is_file()
+            with open(self.path, "a", newline="") as f:
+                writer = csv.DictWriter(f, fieldnames=list(CURVE_FIELDS))
+                if new:
+                    writer.writeheader()
+                writer.writerows(rows)
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self._next:
+            self._evaluate()
+            while self._next <= self.num_timesteps:
+                self._next += self.eval_freq
+        return True
+
+    def _on_training_end(self) -> None:
+        if not self.rows or self.rows[-1]["timesteps"] < self.num_timesteps:
+            self._evaluate()

@@ -34,10 +34,8 @@ from __future__ import annotations
 import copy
 import dataclasses
 import os
-import random
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -54,7 +52,7 @@ from stable_baselines3.common.utils import (
     obs_as_tensor,
     update_learning_rate,
 )
-from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from torch import nn
 from torch.nn import functional as F
 
@@ -62,10 +60,13 @@ from sb3_rirl import experts
 from sb3_rirl.behavior_cloning import BehaviorCloningMixin
 from sb3_rirl.demos import Demonstrations, record
 from sb3_rirl.discriminator import Discriminator, RecurrentDiscriminator, check_discriminator_spaces
+from sb3_rirl.seeding import global_rng_preserved
 
 __all__ = [
     "REWARD_FORMS",
+    "CONTEXTS",
     "AdversarialMixin",
+    "CompoundRewardNormalizer",
     "DiscriminatorConfig",
     "EnvRewardRecorder",
     "imitation_reward",
@@ -115,6 +116,17 @@ class DiscriminatorConfig:
         interpolated between expert and policy samples (0 disables it)
     :param label_smoothing: one-sided smoothing: expert targets are ``1 - label_smoothing``
     :param max_accuracy: stop this rollout's D updates once the batch accuracy reaches it (``None``: never)
+    :param context: how the recurrent D scores the buffer. ``"window"`` (default): every step from a window
+        of at most ``window_length`` steps that ends at it and starts from a zero state, the context D is
+        trained on (the windows reach back into the previous rollout); ``"carried"``: D's state carried per
+        env across rollouts and reset only at episode starts, like the policy's (a step deep into a long
+        episode is then scored from a state D never saw in training)
+    :param context_stride: with ``context="window"``, score ``context_stride`` steps per window: each step
+        then sees between ``window_length - context_stride + 1`` and ``window_length`` steps; 1 is the
+        exact sliding window, larger strides cost ``window_length / context_stride`` times less;
+        ``None``: ``window_length // 4``
+    :param input_noise: standard deviation of Gaussian noise added to D's inputs (features) in training
+        (a regulariser: 0 disables it)
     """
 
     net_arch: tuple[int, ...] = (128, 128)
@@ -128,9 +140,14 @@ class DiscriminatorConfig:
     gradient_penalty: float = 0.0
     label_smoothing: float = 0.0
     max_accuracy: float | None = None
+    context: str = "window"
+    context_stride: int | None = None
+    input_noise: float = 0.0
 
 
-_RECURRENT_ONLY = ("lstm_hidden_size", "n_lstm_layers", "window_length")
+_RECURRENT_ONLY = ("lstm_hidden_size", "n_lstm_layers", "window_length", "context", "context_stride")
+#: the recurrent D's ways of scoring a rollout (``discriminator_kwargs["context"]``)
+CONTEXTS = ("window", "carried")
 
 
 def _positive_int(name: str, value: Any, minimum: int = 1) -> int:
@@ -222,12 +239,24 @@ def resolve_discriminator_kwargs(
     _number("discriminator_kwargs['label_smoothing']", cfg.label_smoothing, 0.0, 0.5, high_open=True)
     if cfg.max_accuracy is not None:
         _number("discriminator_kwargs['max_accuracy']", cfg.max_accuracy, 0.5, 1.0)
+    if cfg.context not in CONTEXTS:
+        raise ValueError(
+            f"discriminator_kwargs['context'] must be one of {list(CONTEXTS)}, got {cfg.context!r}"
+        )
+    stride = cfg.context_stride if cfg.context_stride is not None else max(1, window_length // 4)
+    _positive_int("context_stride", stride)
+    if stride > window_length:
+        raise ValueError(
+            f"discriminator_kwargs['context_stride'] ({stride}) must be <= window_length ({window_length})"
+        )
+    _number("discriminator_kwargs['input_noise']", cfg.input_noise, 0.0, float("inf"))
     return DiscriminatorConfig(
         **{
             **{f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg)},
             "net_arch": tuple(int(u) for u in net_arch),
             "batch_size": batch_size,
             "window_length": window_length,
+            "context_stride": stride,
         }
     )
 
@@ -266,23 +295,64 @@ def relabel_rewards(rewards: np.ndarray, env_rewards: np.ndarray, imitation: np.
 # ---------------------------------------------------------------------------------------- callback
 class EnvRewardRecorder(BaseCallback):
     """Copies the env rewards of every step at ``on_step``, i.e. before SB3 adds the time-out bootstrap
-    ``gamma * V(s_T)`` to that same array in place (so ``buffer.rewards - rewards`` is the bootstrap)."""
+    ``gamma * V(s_T)`` to that same array in place (so ``buffer.rewards - rewards`` is the bootstrap).
+
+    Under a ``VecNormalize`` that normalises rewards it also keeps the raw env rewards (``raw_rewards``,
+    from ``get_original_reward``), which the compound reward is built from; otherwise ``raw_rewards`` is None.
+    """
 
     def __init__(self) -> None:
         super().__init__()
         self.rewards = np.zeros((0, 0), dtype=np.float32)
+        self.raw_rewards: np.ndarray | None = None
         self.n_recorded = 0
+
+    def _reward_normalizer(self) -> VecNormalize | None:
+        vec_normalize = self.model.get_vec_normalize_env()
+        return vec_normalize if vec_normalize is not None and vec_normalize.norm_reward else None
 
     def _on_rollout_start(self) -> None:
         buffer = self.model.rollout_buffer  # type: ignore[attr-defined]
         self.rewards = np.zeros((buffer.buffer_size, buffer.n_envs), dtype=np.float32)
+        self.raw_rewards = None if self._reward_normalizer() is None else np.zeros_like(self.rewards)
         self.n_recorded = 0
 
     def _on_step(self) -> bool:
         if self.n_recorded < self.rewards.shape[0]:
             self.rewards[self.n_recorded] = self.locals["rewards"]
+            vec_normalize = self._reward_normalizer()
+            if self.raw_rewards is not None and vec_normalize is not None:
+                self.raw_rewards[self.n_recorded] = vec_normalize.get_original_reward()
         self.n_recorded += 1
         return True
+
+
+class CompoundRewardNormalizer:
+    """``VecNormalize``'s reward normalisation, applied to the compound reward instead of the env's.
+
+    Under ``VecNormalize(norm_reward=True)`` the buffer holds ``r_env / std(return of r_env)`` while ``r_im``
+    is not scaled, so ``mu`` would weigh quantities of arbitrary relative scale. Instead the compound reward
+    ``mu * r_env + (1 - mu) * r_im`` is built from the *raw* env rewards and normalised here, step by step in
+    the order VecNormalize does it (discounted return per env, running variance, divide, clip, return reset
+    at episode ends), as imitation does by wrapping the reward inside the normaliser. With ``mu = 1`` the
+    result is bit-for-bit VecNormalize's own. The statistics are saved with the model.
+    """
+
+    def __init__(self, n_envs: int) -> None:
+        self.returns = np.zeros(n_envs)
+        self.ret_rms = RunningMeanStd(shape=())
+
+    def __call__(self, rewards: np.ndarray, dones: np.ndarray, vec_normalize: VecNormalize) -> np.ndarray:
+        """Normalised ``rewards`` ``(n_steps, n_envs)``; ``dones[t]`` is whether step ``t`` ended its episode."""
+        out = np.empty(rewards.shape, dtype=np.float32)
+        for t in range(rewards.shape[0]):
+            self.returns = self.returns * vec_normalize.gamma + rewards[t]
+            self.ret_rms.update(self.returns)
+            scale = np.sqrt(self.ret_rms.var + vec_normalize.epsilon)
+            clip = vec_normalize.clip_reward
+            out[t] = np.clip(rewards[t] / scale, -clip, clip).astype(np.float32)
+            self.returns[dones[t]] = 0
+        return out
 
 
 # ---------------------------------------------------------------------------------------- helpers
@@ -290,20 +360,14 @@ def _map_obs(obs: Observations, fn: Callable[[np.ndarray], np.ndarray]) -> Obser
     return {k: fn(v) for k, v in obs.items()} if isinstance(obs, dict) else fn(obs)
 
 
-@contextmanager
-def _global_rng_preserved() -> Iterator[None]:
-    """Leaves Python's, numpy's and torch's (CPU) global random states as they were."""
-    py_state, np_state = random.getstate(), np.random.get_state()  # noqa: NPY002
-    try:
-        with th.random.fork_rng(devices=[]):
-            yield
-    finally:
-        random.setstate(py_state)
-        np.random.set_state(np_state)  # noqa: NPY002
-
-
 def _masked_mean(x: th.Tensor, mask: th.Tensor) -> th.Tensor:
     return (x * mask).sum() / mask.sum().clamp(min=1.0)
+
+
+def _share(env_part: np.ndarray, imitation_part: np.ndarray) -> float:
+    """``E|mu r_env| / (E|mu r_env| + E|(1 - mu) r_im|)``: how much of the compound reward is the env's."""
+    env_size, im_size = float(np.mean(np.abs(env_part))), float(np.mean(np.abs(imitation_part)))
+    return env_size / (env_size + im_size) if env_size + im_size > 0 else 0.0
 
 
 # ---------------------------------------------------------------------------------------- the mixin
@@ -373,6 +437,7 @@ class AdversarialMixin(BehaviorCloningMixin):
         self.discriminator_kwargs = discriminator_kwargs
         self.disc_seconds_total = 0.0
         self._disc_rng: np.random.Generator | None = None
+        self._compound_normalizer: CompoundRewardNormalizer | None = None
         self._imitation_reward_rms: RunningMeanStd | None = None
         self._demonstrations: Demonstrations | None = None
         self._demonstrations_source: Any = None
@@ -427,6 +492,9 @@ class AdversarialMixin(BehaviorCloningMixin):
             self.discriminator.parameters(), lr=self._disc_lr_schedule(1.0)
         )
         self._disc_state = self.discriminator.initial_state(self.n_envs, self.device)
+        self._disc_context: tuple[th.Tensor, th.Tensor] | None = None
+        if getattr(self, "_compound_normalizer", None) is None:
+            self._compound_normalizer = CompoundRewardNormalizer(self.n_envs)
         if self._disc_rng is None:
             self._disc_rng = np.random.default_rng(self._derived_seed(2))
         if self.normalize_imitation_reward and self._imitation_reward_rms is None:
@@ -470,7 +538,7 @@ class AdversarialMixin(BehaviorCloningMixin):
         # the registered env (id, kwargs, time limit) without the wrappers added on top (Monitor, ...),
         # which gymnasium cannot always rebuild; check_compatible catches any change of spaces they make
         spec = dataclasses.replace(spec, additional_wrappers=())
-        with _global_rng_preserved():
+        with global_rng_preserved():
             demo_env = gym.make(spec)
             try:
                 demos = record(demo_env, n_episodes=int(self.n_demo_episodes), seed=self._derived_seed(3))
@@ -513,6 +581,7 @@ class AdversarialMixin(BehaviorCloningMixin):
         excluded = [
             *super()._excluded_save_params(),  # type: ignore[misc]
             "_disc_state",
+            "_disc_context",
             "_env_reward_recorder",
             "_demonstrations",
             "_demonstrations_source",
@@ -539,17 +608,33 @@ class AdversarialMixin(BehaviorCloningMixin):
         r_im = imitation_reward(
             logits, self.reward_form, self.imitation_reward_clip, self._imitation_reward_rms
         )
-        relabel_rewards(buffer.rewards, env_rewards, r_im, self.mu)
         assert self._last_episode_starts is not None
+        vec_normalize = self.get_vec_normalize_env()  # type: ignore[attr-defined]
+        if recorder.raw_rewards is not None and vec_normalize is not None:
+            # scale-consistent mix: the compound of the *raw* env reward, normalised as VecNormalize would
+            compound = self.mu * recorder.raw_rewards.astype(np.float64) + (1.0 - self.mu) * r_im.astype(
+                np.float64
+            )
+            dones = np.concatenate([buffer.episode_starts[1:], self._last_episode_starts[None]]).astype(bool)
+            assert self._compound_normalizer is not None
+            target = self._compound_normalizer(compound, dones, vec_normalize)
+            buffer.rewards += (target.astype(np.float64) - env_rewards.astype(np.float64)).astype(
+                buffer.rewards.dtype
+            )
+            raw_env = recorder.raw_rewards
+        else:
+            relabel_rewards(buffer.rewards, env_rewards, r_im, self.mu)
+            raw_env = env_rewards
         buffer.compute_returns_and_advantage(last_values=self._last_values(), dones=self._last_episode_starts)
         elapsed = time.perf_counter() - start
         self.disc_seconds_total += elapsed
 
         for key, value in stats.items():
             self.logger.record(f"disc/{key}", value)
-        self.logger.record("reward/env", float(np.mean(env_rewards)))
+        self.logger.record("reward/env", float(np.mean(raw_env)))
         self.logger.record("reward/imitation", float(np.mean(r_im)))
-        self.logger.record("reward/compound", float(np.mean(self.mu * env_rewards + (1.0 - self.mu) * r_im)))
+        self.logger.record("reward/compound", float(np.mean(self.mu * raw_env + (1.0 - self.mu) * r_im)))
+        self.logger.record("reward/env_share", _share(self.mu * raw_env, (1.0 - self.mu) * r_im))
         self.logger.record("time/disc_seconds", elapsed)
 
     def _last_values(self) -> th.Tensor:
@@ -608,6 +693,15 @@ class AdversarialMixin(BehaviorCloningMixin):
         obs, actions, mask = demos.windows(n, length, self._disc_rng)
         return self._expert_observations(obs), actions, mask
 
+    def _noisy(self, features: th.Tensor) -> th.Tensor:
+        """``features`` plus Gaussian noise of std ``input_noise`` (from D's own stream), or as they are."""
+        std = self._disc_config.input_noise
+        if std <= 0:
+            return features
+        assert self._disc_rng is not None
+        noise = self._disc_rng.standard_normal(tuple(features.shape), dtype=np.float32)
+        return features + std * th.as_tensor(noise, device=features.device)
+
     def _gradient_penalty(self, expert: th.Tensor, policy: th.Tensor, mask: th.Tensor) -> th.Tensor:
         assert self._disc_rng is not None
         eps = th.as_tensor(
@@ -625,8 +719,8 @@ class AdversarialMixin(BehaviorCloningMixin):
         cfg, disc = self._disc_config, self.discriminator
         e_obs, e_act, e_mask = self._expert_windows(n, length)
         p_obs, p_act, p_mask = self._policy_windows(buffer, n, length)
-        expert = self._features(e_obs, e_act, (n, length))
-        policy = self._features(p_obs, p_act, (n, length))
+        expert = self._noisy(self._features(e_obs, e_act, (n, length)))
+        policy = self._noisy(self._features(p_obs, p_act, (n, length)))
         em = th.as_tensor(e_mask, dtype=th.float32, device=self.device)
         pm = th.as_tensor(p_mask, dtype=th.float32, device=self.device)
         le, lp = disc.window_logits(expert), disc.window_logits(policy)
@@ -678,16 +772,49 @@ class AdversarialMixin(BehaviorCloningMixin):
         return out
 
     def score_rollout(self, buffer: RolloutBuffer) -> np.ndarray:
-        """D's logits ``(n_steps, n_envs)`` for the whole buffer, carrying D's state per env across rollouts
-        and resetting it at episode starts, exactly as the recurrent policy's."""
+        """D's logits ``(n_steps, n_envs)`` for the whole buffer.
+
+        The recurrent D scores with the configured ``context``: ``"window"``, each step from a bounded window
+        that ends at it (reaching back into the previous rollout); ``"carried"``, D's state carried per env
+        across rollouts and reset at episode starts, exactly as the recurrent policy's.
+        """
         n_steps, n_envs = buffer.buffer_size, buffer.n_envs
         obs = _map_obs(buffer.observations, lambda a: a.swapaxes(0, 1))  # type: ignore[arg-type]
         actions = self._buffer_actions(buffer.actions).swapaxes(0, 1)
-        starts = th.as_tensor(buffer.episode_starts.T.reshape(-1), dtype=th.float32, device=self.device)
+        starts = th.as_tensor(buffer.episode_starts.T, dtype=th.float32, device=self.device)
         with th.no_grad():
-            features = self._features(obs, actions, (n_envs, n_steps)).reshape(n_envs * n_steps, -1)
-            logits, self._disc_state = self.discriminator.sequence_logits(features, starts, self._disc_state)
-        return logits.reshape(n_envs, n_steps).T.cpu().numpy()
+            features = self._features(obs, actions, (n_envs, n_steps))
+            if self.discriminator.is_recurrent and self._disc_config.context == "window":
+                logits = self._windowed_logits(features, starts)
+            else:
+                flat, self._disc_state = self.discriminator.sequence_logits(
+                    features.reshape(n_envs * n_steps, -1), starts.reshape(-1), self._disc_state
+                )
+                logits = flat.reshape(n_envs, n_steps)
+        return logits.T.cpu().numpy()
+
+    def _windowed_logits(self, features: th.Tensor, starts: th.Tensor) -> th.Tensor:
+        """Bounded-context logits ``(n_envs, n_steps)``; keeps the rollout's last steps as the next one's context."""
+        cfg = self._disc_config
+        context, stride = int(cfg.window_length), int(cfg.context_stride)  # type: ignore[arg-type]
+        n_history = context - stride
+        if self._disc_context is None:  # nothing before this rollout: the first step starts a context
+            n_envs, _, n_features = features.shape
+            history = features.new_zeros((n_envs, n_history, n_features))
+            history_starts = starts.new_ones((n_envs, n_history))
+            starts = starts.clone()
+            starts[:, 0] = 1.0
+        else:
+            history, history_starts = self._disc_context
+        all_features = th.cat([history, features], dim=1)
+        all_starts = th.cat([history_starts, starts], dim=1)
+        if n_history > 0:
+            self._disc_context = (all_features[:, -n_history:], all_starts[:, -n_history:])
+        else:
+            self._disc_context = (all_features[:, :0], all_starts[:, :0])
+        return self.discriminator.bounded_logits(  # type: ignore[attr-defined]
+            all_features, all_starts, n_history, context, stride
+        )
 
     def discriminator_logits(
         self, observations: Observations, actions: np.ndarray, episode_starts: np.ndarray | None = None

@@ -121,38 +121,72 @@ def test_bootstrap_preserved_on_truncated_steps_and_gae_recomputed(demos):
         assert np.allclose(rec["returns"], ret, atol=1e-5)
 
 
-@pytest.mark.parametrize("cls", [RIRL, IADRL])
-def test_offline_buffer_scoring_equals_stepping_d_online(demos, cls):
+def _scored_rollouts(cls, demos, **disc):
     env = cartpole_env(n_envs=3, max_episode_steps=9)
     if cls is RIRL:
         model = tiny_rirl(
-            env, demos, cls=make_probe(RIRL), discriminator_kwargs=dict(TINY_RECURRENT_D, n_updates=0)
+            env, demos, cls=make_probe(RIRL), discriminator_kwargs=dict(TINY_RECURRENT_D, n_updates=0, **disc)
         )
     else:
         model = make_probe(IADRL)(
             "MlpPolicy", env, demonstrations=demos, n_steps=N_STEPS, batch_size=16, n_epochs=1,
             policy_kwargs=TINY_MLP_POLICY, discriminator_kwargs=dict(TINY_MLP_D, n_updates=0), seed=0,
         )  # fmt: skip
-    model.learn(2 * 3 * N_STEPS)
-    assert len(model.records) == 2
-    disc = model.discriminator
+    model.learn(3 * 3 * N_STEPS)
+    assert len(model.records) == 3
     obs = np.concatenate([r["observations"] for r in model.records])
     actions = np.concatenate([r["actions"] for r in model.records])
     starts = np.concatenate([r["episode_starts"] for r in model.records])
     offline = np.concatenate([r["logits"] for r in model.records])
     assert starts[1:].any(), "episodes must end inside the rollouts"
-    online = []
-    state = disc.initial_state(3)
+    return model.discriminator, obs, actions, starts, offline
+
+
+def _online_logits(disc, obs, actions, starts, first=0):
+    """D stepped one step at a time over ``obs[first:]`` from a zero state, reset at episode starts."""
+    n_envs = actions.shape[1]
+    state, out = disc.initial_state(n_envs), []
     with th.no_grad():
-        for t in range(obs.shape[0]):
-            feats = disc.features(th.as_tensor(obs[t]), th.as_tensor(actions[t]), (3,))
+        for t in range(first, obs.shape[0]):
+            feats = disc.features(th.as_tensor(obs[t]), th.as_tensor(actions[t]), (n_envs,))
             if disc.is_recurrent:
-                keep = (1.0 - th.as_tensor(starts[t], dtype=th.float32)).view(1, 3, 1)
-                out, state = disc.lstm(feats[None], (state[0] * keep, state[1] * keep))
-                online.append(disc.head(out[0]).squeeze(-1).numpy())
+                keep = (1.0 - th.as_tensor(starts[t] if t > first else 1.0, dtype=th.float32)) * th.ones(
+                    n_envs
+                )
+                out_t, state = disc.lstm(
+                    feats[None], (state[0] * keep.view(1, -1, 1), state[1] * keep.view(1, -1, 1))
+                )
+                out.append(disc.head(out_t[0]).squeeze(-1).numpy())
             else:
-                online.append(disc.head(feats).squeeze(-1).numpy())
-    assert np.allclose(offline, np.stack(online), atol=1e-5)
+                out.append(disc.head(feats).squeeze(-1).numpy())
+    return np.stack(out)
+
+
+@pytest.mark.parametrize("cls", [RIRL, IADRL])
+def test_carried_scoring_equals_stepping_d_online(demos, cls):
+    disc, obs, actions, starts, offline = _scored_rollouts(cls, demos, context="carried")
+    assert np.allclose(offline, _online_logits(disc, obs, actions, starts), atol=1e-5)
+
+
+@pytest.mark.parametrize("stride", [1, 3, 6])
+def test_windowed_scoring_equals_each_step_from_its_own_window(demos, stride):
+    """Each step scored from the window of ``window_length`` steps ending at its block's end (blocks of
+    ``stride`` steps per rollout), reaching back across rollouts, reset at episode starts."""
+    length = 6
+    disc, obs, actions, starts, offline = _scored_rollouts(
+        RIRL, demos, context="window", window_length=length, context_stride=stride
+    )
+    expected = np.zeros_like(offline)
+    for j in range(obs.shape[0]):
+        rollout, k = divmod(j, N_STEPS)
+        end = rollout * N_STEPS + min((k // stride + 1) * stride, N_STEPS)  # exclusive end of j's block
+        first = max(0, end - length)
+        window = _online_logits(disc, obs[:end], actions[:end], starts[:end], first=first)
+        expected[j] = window[j - first]
+    assert np.allclose(offline, expected, atol=1e-5)
+    # bounded context differs from carrying the state: some step deep in an episode scores differently
+    carried = _online_logits(disc, obs, actions, starts)
+    assert not np.allclose(offline, carried, atol=1e-4)
 
 
 def test_discriminator_trains_and_logs_every_key(demos):

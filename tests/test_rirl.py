@@ -13,11 +13,14 @@ from adversarial_fixtures import (
     TINY_RECURRENT_D,
     cartpole_demos,
     cartpole_env,
+    make_probe,
 )
 from sb3_contrib import RecurrentPPO
 from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.save_util import load_from_zip_file
+from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_rirl.algos import ALGOS
 from sb3_rirl.demos import Demonstrations, record
@@ -92,6 +95,55 @@ def test_rirl_with_mu_one_is_exactly_recurrent_ppo(demos):
     assert any(not th.equal(a, b) for a, b in zip(d_init, rirl.discriminator.parameters(), strict=True)), (
         "D must still train"
     )
+
+
+def test_mu_one_is_exactly_recurrent_ppo_under_reward_normalisation(demos):
+    """With VecNormalize(norm_reward=True) the compound reward is normalised by RIRL's own copy of
+    VecNormalize's scheme: at mu=1 that must reproduce VecNormalize's rewards bit for bit."""
+    env_kwargs = {"max_episode_steps": 20}
+
+    def env():
+        return VecNormalize(make_vec_env("CartPoleNoVel-v1", 2, seed=1, env_kwargs=env_kwargs), gamma=0.9)
+
+    rirl = RIRL(
+        MlpLstmPolicy, env(), demonstrations=demos, mu=1.0, policy_kwargs=TINY_POLICY,
+        discriminator_kwargs=TINY_RECURRENT_D, **PPO_ARGS,
+    )  # fmt: skip
+    rirl.learn(3 * 2 * N_STEPS)
+    ppo = RecurrentPPO(MlpLstmPolicy, env(), policy_kwargs=TINY_POLICY, **PPO_ARGS)
+    ppo.learn(3 * 2 * N_STEPS)
+    assert params_equal(rirl.policy, ppo.policy)
+    assert rirl._compound_normalizer.ret_rms.count == ppo.get_vec_normalize_env().ret_rms.count
+
+
+def test_compound_reward_is_built_from_raw_env_rewards_under_reward_normalisation(demos):
+    """mu means the same with and without norm_reward: the buffer holds normalise(mu*r_env_raw + (1-mu)*r_im),
+    checked against an independent float64 replay of VecNormalize's return-based scaling."""
+    gamma, mu = 0.9, 0.5
+    venv = VecNormalize(
+        make_vec_env("CartPoleNoVel-v1", 2, seed=1, env_kwargs={"max_episode_steps": 20}), gamma=gamma
+    )
+    model = make_probe(RIRL)(
+        MlpLstmPolicy, venv, demonstrations=demos, mu=mu, reward_form="logit", policy_kwargs=TINY_POLICY,
+        discriminator_kwargs=TINY_RECURRENT_D, **PPO_ARGS,
+    )  # fmt: skip
+    model.learn(3 * 2 * N_STEPS)
+    returns, var_rms = np.zeros(2), RunningMeanStd(shape=())
+    for rec in model.records:
+        raw = np.ones_like(rec["env"])  # CartPole pays 1 per step
+        compound = mu * raw + (1 - mu) * np.clip(rec["logits"].astype(np.float64), -10, 10)
+        dones = np.concatenate([rec["episode_starts"][1:], rec["last_dones"][None]]).astype(bool)
+        expected = np.zeros_like(compound)
+        for t in range(compound.shape[0]):
+            returns = returns * gamma + compound[t]
+            var_rms.update(returns)
+            expected[t] = np.clip(compound[t] / np.sqrt(var_rms.var + 1e-8), -10, 10)
+            returns[dones[t]] = 0
+        bootstrap = rec["before"] - rec["env"]
+        assert np.allclose(rec["after"] - bootstrap, expected, atol=1e-5)
+        # and not the old mix of the normalised env reward
+        r_im = np.clip(rec["logits"], -10, 10)
+        assert not np.allclose(rec["after"] - bootstrap, mu * rec["env"] + (1 - mu) * r_im, atol=1e-3)
 
 
 def test_iadrl_with_mu_one_is_exactly_ppo(demos):
