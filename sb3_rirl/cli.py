@@ -12,6 +12,7 @@ import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 DELEGATED = {
     "demos": "record demonstrations (python -m sb3_rirl.demos)",
@@ -37,6 +38,25 @@ def _delegate(command: str, argv: list[str]) -> int:
     return 0
 
 
+def _int_at_least(minimum: int) -> Any:
+    """An argparse ``type``: an integer >= ``minimum`` (a clear error otherwise, before anything runs)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {value}")
+        return value
+
+    parse.__name__ = "positive integer" if minimum == 1 else f"integer >= {minimum}"
+    return parse
+
+
+POSITIVE = _int_at_least(1)
+
+
 def _modes(args: argparse.Namespace) -> tuple[str, ...]:
     return {
         "both": ("stochastic", "deterministic"),
@@ -57,11 +77,38 @@ def _add_mode(parser: argparse.ArgumentParser, default: str) -> None:
     parser.set_defaults(mode=default)
 
 
-def _env_kwargs(parser: argparse.ArgumentParser) -> None:
-    from rl_zoo3.utils import StoreDict
+class EnvKwargsAction(argparse.Action):
+    """``--env-kwargs``: rl-zoo3's ``k:v`` pairs (values evaluated as rl-zoo3 does) or one JSON object."""
 
+    def __call__(self, parser: Any, namespace: Any, values: Any, option_string: str | None = None) -> None:
+        values = [values] if isinstance(values, str) else list(values)
+        if len(values) == 1 and values[0].lstrip().startswith("{"):
+            try:
+                parsed = json.loads(values[0])
+            except json.JSONDecodeError as exc:
+                parser.error(f"{option_string}: not a valid JSON object: {exc}")
+            if not isinstance(parsed, dict):
+                parser.error(f"{option_string}: expected a JSON object")
+        else:
+            parsed = {}
+            for item in values:
+                key, sep, text = item.partition(":")
+                if not sep or not key:
+                    parser.error(f"{option_string}: expected key:value pairs or a JSON object, got {item!r}")
+                try:
+                    parsed[key] = eval(text)  # rl-zoo3's StoreDict semantics: k:10 is an int, k:"a" a string
+                except Exception as exc:  # noqa: BLE001
+                    parser.error(f"{option_string}: cannot read the value of {key!r} ({text!r}): {exc}")
+        setattr(namespace, self.dest, parsed)
+
+
+def add_env_kwargs(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "--env-kwargs", nargs="+", action=StoreDict, default=None, help="env constructor overrides k:v"
+        "--env-kwargs",
+        nargs="+",
+        action=EnvKwargsAction,
+        default=None,
+        help="env constructor overrides: k:v pairs (rl-zoo3 style) or one JSON object",
     )
 
 
@@ -83,14 +130,14 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("model", help="a saved model .zip, an rl-zoo3 run folder, or 'expert'")
     ev.add_argument("--env", required=True, help="environment id")
     ev.add_argument("--algo", default=None, help="algorithm of the model (default: from an rl-zoo3 path)")
-    ev.add_argument("--episodes", type=int, default=200)
+    ev.add_argument("--episodes", type=POSITIVE, default=200)
     ev.add_argument("--seed", type=int, default=0, help="episode i uses seed+i (model and expert alike)")
-    ev.add_argument("--n-envs", type=int, default=8, help="environments stepped side by side")
+    ev.add_argument("--n-envs", type=POSITIVE, default=8, help="environments stepped side by side")
     ev.add_argument("--no-expert", action="store_true", help="skip the expert reference (no efficiency)")
     ev.add_argument("--out", default=None, help="folder for episodes.csv and summary.json")
     ev.add_argument("-P", "--progress", action="store_true")
     _add_mode(ev, "both")
-    _env_kwargs(ev)
+    add_env_kwargs(ev)
 
     rd = sub.add_parser("render", help="one episode as a GIF (or MP4)")
     rd.add_argument("model", help="a saved model .zip, an rl-zoo3 run folder, or 'expert'")
@@ -98,36 +145,40 @@ def build_parser() -> argparse.ArgumentParser:
     rd.add_argument("--algo", default=None)
     rd.add_argument("--out", default="episode.gif", help=".gif (Pillow) or .mp4 (imageio-ffmpeg)")
     rd.add_argument("--seed", type=int, default=0)
-    rd.add_argument("--fps", type=int, default=30)
-    rd.add_argument("--max-steps", type=int, default=None)
+    rd.add_argument("--fps", type=POSITIVE, default=30)
+    rd.add_argument("--max-steps", type=POSITIVE, default=None)
     group = rd.add_mutually_exclusive_group()
     group.add_argument("--deterministic", dest="mode", action="store_const", const="deterministic")
     group.add_argument("--stochastic", dest="mode", action="store_const", const="stochastic")
     rd.set_defaults(mode="stochastic")
-    _env_kwargs(rd)
+    add_env_kwargs(rd)
 
     cp = sub.add_parser("compare", help="train every (algo, seed) from the YAML files, test, draw Figs 6-8")
     cp.add_argument("--env", required=True)
     cp.add_argument("--algos", nargs="+", default=["ppo", "gail", "iadrl", "rirl"])
-    cp.add_argument("--seeds", type=int, default=3, help="number of seeds (0..n-1)")
+    cp.add_argument("--seeds", type=POSITIVE, default=3, help="number of seeds (0..n-1)")
     cp.add_argument(
         "--seed-list", type=int, nargs="+", default=None, help="explicit seeds (instead of --seeds)"
     )
     cp.add_argument(
-        "--timesteps", type=int, default=None, help="training budget of every run (default: the YAML's)"
+        "--timesteps", type=POSITIVE, default=None, help="training budget of every run (default: the YAML's)"
     )
     cp.add_argument("--out", required=True)
-    cp.add_argument("--jobs", type=int, default=None, help="parallel training processes (default: CPU cores)")
-    cp.add_argument("--eval-episodes", type=int, default=200)
+    cp.add_argument(
+        "--jobs", type=POSITIVE, default=None, help="parallel training processes (default: CPU cores)"
+    )
+    cp.add_argument("--eval-episodes", type=POSITIVE, default=200)
     cp.add_argument("--eval-seed", type=int, default=10_000)
-    cp.add_argument("--n-eval-envs", type=int, default=8)
+    cp.add_argument("--n-eval-envs", type=POSITIVE, default=8)
     cp.add_argument(
         "--eval-freq",
-        type=int,
+        type=_int_at_least(0),
         default=0,
         help="learning curves: evaluate every N env steps during training (0: off); curves.csv, fig_curves.png",
     )
-    cp.add_argument("--curve-episodes", type=int, default=20, help="test episodes per curve point and mode")
+    cp.add_argument(
+        "--curve-episodes", type=POSITIVE, default=20, help="test episodes per curve point and mode"
+    )
     cp.add_argument(
         "--conf-dir", default=None, help="folder with <algo>.yml files (default: the packaged ones)"
     )
@@ -141,7 +192,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     cp.add_argument("-tb", "--tensorboard-log", default="", help="TensorBoard log folder")
     cp.add_argument("-q", "--quiet", action="store_true", help="no progress output")
-    _env_kwargs(cp)
+    add_env_kwargs(cp)
     _add_mode(cp, "both")
 
     pl = sub.add_parser("plot", help="redraw Figs 6-8 and the table from a comparison's CSVs")
@@ -193,6 +244,9 @@ def _evaluate(args: argparse.Namespace) -> int:
 def _render(args: argparse.Namespace) -> int:
     from sb3_rirl import evaluation
 
+    if os.environ.get("SDL_VIDEODRIVER") == "dummy":  # highway-env's viewer draws nothing under it
+        os.environ["SDL_VIDEODRIVER"] = "offscreen"
+
     model, normalize = _load(args.model, args.env, args.algo)
     frames, metrics = evaluation.record_frames(
         model, args.env, args.seed, args.mode == "deterministic", args.max_steps, args.env_kwargs, normalize
@@ -242,7 +296,7 @@ def _plot(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``rirl`` console script."""
-    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")  # highway-env draws nothing under "dummy"
     import torch
 
     torch.set_num_threads(int(os.environ.get("RIRL_NUM_THREADS", "1")))

@@ -50,6 +50,7 @@ FIGURES = ("fig6_training_reward.png", "fig7_training_steps.png", "fig8_unscanne
 TABLE = "results.md"
 CURVE = "curve.csv"  # a run's learning curve; OUT/curves.csv merges them
 CURVE_FIGURE = "fig_curves.png"
+MERGED = ("training.csv", "evaluation.csv", "runs.csv", "curves.csv")  # merged from the runs by collect()
 # Fig 8 candidates, first with data wins: (evaluation.csv column, file, x label, title); the store's first
 CDF_METRICS = (
     ("unscanned_pct", FIGURES[2], "unscanned tags (%)", "unscanned-tag percentage"),
@@ -94,19 +95,49 @@ class RunSpec:
         return d
 
 
+#: the settings that decide only the final test, not the training (a change re-evaluates, never retrains)
+EVAL_SETTINGS = ("eval_episodes", "eval_seed", "eval_modes", "n_eval_envs")
+
+
+def training_part(fingerprint: dict[str, Any]) -> dict[str, Any]:
+    """A fingerprint without the final test's settings; runs with learning curves keep the settings the
+    curve points were evaluated with (seed, modes, envs)."""
+    dropped = ("eval_episodes",) if fingerprint.get("eval_freq") else EVAL_SETTINGS
+    return {k: v for k, v in fingerprint.items() if k not in dropped}
+
+
 def run_dir(out: Path, spec: RunSpec) -> Path:
     return out / "runs" / spec.algo / f"seed_{spec.seed}"
 
 
+def _marker(path: Path) -> dict[str, Any] | None:
+    try:
+        return json.loads(path.read_text()) if path.is_file() else None
+    except json.JSONDecodeError:
+        return None
+
+
+def _write_json(path: Path, data: dict[str, Any]) -> None:
+    """Atomically: a killed writer leaves the old file or the new one, never half of one."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2) + "\n")
+    os.replace(tmp, path)
+
+
 def is_done(out: Path, spec: RunSpec) -> bool:
     """Whether ``spec`` finished earlier with the same settings (its ``done.json`` matches)."""
-    marker = run_dir(out, spec) / "done.json"
-    if not marker.is_file():
+    marker = _marker(run_dir(out, spec) / "done.json")
+    return marker is not None and marker.get("spec") == spec.fingerprint()
+
+
+def is_trained(out: Path, spec: RunSpec) -> bool:
+    """Whether ``spec``'s training finished earlier with the same training settings (``trained.json``, or
+    the ``done.json`` of a run from before it existed) and its model is still there."""
+    folder = run_dir(out, spec)
+    marker = _marker(folder / "trained.json") or _marker(folder / "done.json")
+    if marker is None or training_part(marker.get("spec", {})) != training_part(spec.fingerprint()):
         return False
-    try:
-        return json.loads(marker.read_text()).get("spec") == spec.fingerprint()
-    except json.JSONDecodeError:
-        return False
+    return any((folder / "zoo").glob(f"**/{spec.env_id}.zip"))
 
 
 # ------------------------------------------------------------------------------------------------ one run
@@ -143,14 +174,16 @@ def read_monitor(folder: Path) -> list[dict[str, float]]:
 
 
 def train_and_evaluate(spec: RunSpec, out: str | os.PathLike) -> dict[str, Any]:
-    """Train ``spec`` with rl-zoo3's ExperimentManager, test it, write its files; returns its summaries."""
+    """Train ``spec`` (unless its training is already there), test it, write its files; returns its summaries."""
     import torch
 
     torch.set_num_threads(1)
     zoo.register()
+    if is_trained(Path(out), spec):
+        return evaluate_run(spec, out)
     folder = run_dir(Path(out), spec)
     if folder.exists():
-        shutil.rmtree(folder)  # an unfinished or outdated run: start again
+        shutil.rmtree(folder)  # an unfinished or outdated training: start again
     folder.mkdir(parents=True)
     start = time.time()
     with open(folder / "train.log", "w") as log, contextlib.redirect_stdout(log):
@@ -194,12 +227,24 @@ def train_and_evaluate(spec: RunSpec, out: str | os.PathLike) -> dict[str, Any]:
     wall = time.time() - start
     train_rows = read_monitor(Path(manager.save_path))
     _write_rows(folder / "train_episodes.csv", train_rows)
-
-    normalize = None
+    trained = {"spec": spec.fingerprint(), "wall_time_s": wall, "timesteps": int(model.num_timesteps)}
+    _write_json(folder / "trained.json", trained)
     vec_normalize = model.get_vec_normalize_env()
     if vec_normalize is not None:
         vec_normalize.training = False
-        normalize = vec_normalize.normalize_obs
+    return evaluate_run(spec, out, model, None if vec_normalize is None else vec_normalize.normalize_obs)
+
+
+def evaluate_run(
+    spec: RunSpec, out: str | os.PathLike, model: Any = None, normalize: Any = None
+) -> dict[str, Any]:
+    """The final test of a trained run (the model as trained, or loaded from its folder): writes
+    ``eval_episodes.csv``, ``summary.json`` and, last, ``done.json``; returns the summary."""
+    folder = run_dir(Path(out), spec)
+    trained = _marker(folder / "trained.json") or _marker(folder / "done.json")
+    assert trained is not None, f"{spec.name} is not trained"
+    if model is None:
+        model, normalize = evaluation.load_model(folder / "zoo", spec.env_id, spec.algo)
     episodes, summaries = evaluation.evaluate(
         model,
         spec.env_id,
@@ -212,16 +257,13 @@ def train_and_evaluate(spec: RunSpec, out: str | os.PathLike) -> dict[str, Any]:
         with_expert=False,
     )
     evaluation.write_episodes_csv(folder / "eval_episodes.csv", episodes)
-    info = {
-        "spec": spec.fingerprint(),
-        "wall_time_s": wall,
-        "timesteps": int(model.num_timesteps),
-        "summary": summaries,
-    }
-    (folder / "summary.json").write_text(json.dumps(info, indent=2) + "\n")
-    (folder / "done.json").write_text(
-        json.dumps({"spec": spec.fingerprint(), "wall_time_s": wall}, indent=2) + "\n"
-    )
+    wall = float(trained["wall_time_s"])
+    timesteps = int(trained.get("timesteps", model.num_timesteps))
+    info = {"spec": spec.fingerprint(), "wall_time_s": wall, "timesteps": timesteps, "summary": summaries}
+    _write_json(folder / "summary.json", info)
+    if not (folder / "trained.json").is_file():  # a run from before trained.json: keep its training record
+        _write_json(folder / "trained.json", {**trained, "timesteps": timesteps})
+    _write_json(folder / "done.json", {"spec": spec.fingerprint(), "wall_time_s": wall})
     return info
 
 
@@ -292,6 +334,17 @@ def make_specs(
     seed_list = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
     if not seed_list:
         raise ValueError("no seeds")
+    for name, values in (("algorithm", list(algos)), ("seed", seed_list)):
+        repeated = sorted({str(v) for v in values if values.count(v) > 1})
+        if repeated:
+            raise ValueError(f"{name}(s) {', '.join(repeated)} given more than once: each would count twice")
+    for name, value in (
+        ("timesteps", timesteps),
+        ("eval_episodes", eval_episodes),
+        ("n_eval_envs", n_eval_envs),
+    ):
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+            raise ValueError(f"{name} must be a positive integer, got {value!r}")
     specs = []
     for algo in algos:
         conf = Path(conf_dir) / f"{algo}.yml" if conf_dir is not None else zoo.hyperparams_path(algo)
@@ -361,6 +414,9 @@ def run_specs(
     skipped = len(specs) - len(todo)
     if progress and skipped:
         print(f"{skipped} finished run(s) skipped (resume)")
+    retest = sum(is_trained(out, s) for s in todo)
+    if progress and retest:
+        print(f"{retest} trained run(s) only re-evaluated (their test settings changed)")
     if not todo:
         return []
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(todo)))
@@ -489,7 +545,11 @@ def compare(
         "seeds": sorted({s.seed for s in specs}),
         "runs": [s.fingerprint() for s in specs],
     }
-    (out / "compare.json").write_text(json.dumps(settings, indent=2) + "\n")
+    if not all(is_done(out, s) for s in specs):
+        # the merged tables describe finished runs only: none may stand beside runs about to change
+        for name in (*MERGED, *FIGURES, CURVE_FIGURE, TABLE, *(c[1] for c in CDF_METRICS)):
+            (out / name).unlink(missing_ok=True)
+    _write_json(out / "compare.json", settings)
     run_specs(specs, out, jobs, progress)
     collect(out, specs)
     return plot(out)

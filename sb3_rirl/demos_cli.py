@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import argparse
-import json
+import os
 import sys
 from collections.abc import Sequence
 
 import gymnasium as gym
 
 import sb3_rirl  # noqa: F401  (registers the store environments)
+from sb3_rirl import zoo
+from sb3_rirl.cli import add_env_kwargs
 from sb3_rirl.demos import record
 from sb3_rirl.experts import get_expert, registered_experts
 
@@ -28,16 +30,20 @@ def build_parser() -> argparse.ArgumentParser:
         "--out", default=None, help="output .npz path (written atomically; omitted: just print the summary)"
     )
     parser.add_argument("--noise", type=float, default=0.0, help="action noise of the expert (default 0)")
-    parser.add_argument(
-        "--env-kwargs", default=None, help="JSON dict of gym.make overrides, e.g. '{\"max_steps\": 300}'"
-    )
+    add_env_kwargs(parser)
+    parser.add_argument("--force", action="store_true", help="overwrite an existing --out file")
     parser.add_argument("--progress", action="store_true", help="show a progress bar")
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    zoo.register_envs()  # the NoVel ids and their twin experts too
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.out and os.path.exists(args.out) and not args.force:
+        parser.error(f"--out {args.out} exists; pass --force to overwrite it")
+    if args.out and os.path.isfile(os.path.dirname(os.path.abspath(args.out))):
+        parser.error(f"--out {args.out}: its folder is a file")
     if args.env not in gym.registry:
         parser.error(
             f"unknown env id {args.env!r}; ids with a registered expert: {', '.join(registered_experts()) or 'none'}"
@@ -48,12 +54,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
     if args.episodes < 1:
         parser.error(f"--episodes must be positive, got {args.episodes}")
-    try:
-        env_kwargs = json.loads(args.env_kwargs) if args.env_kwargs else None
-    except json.JSONDecodeError as exc:
-        parser.error(f"--env-kwargs is not valid JSON: {exc}")
-    if env_kwargs is not None and not isinstance(env_kwargs, dict):
-        parser.error("--env-kwargs must be a JSON object")
+    env_kwargs = args.env_kwargs or None
     demos = record(
         args.env,
         n_episodes=args.episodes,

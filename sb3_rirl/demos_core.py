@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import warnings
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any
 
@@ -82,6 +83,17 @@ def _description_errors(attr: str) -> Iterator[None]:
         raise ValueError(
             f"metadata {attr!r} is not a valid space description ({type(exc).__name__}: {exc})"
         ) from exc
+
+
+def _env_spec(env: Any) -> Any:
+    """The EnvSpec of a gymnasium Env or of an SB3 VecEnv's sub-envs (``None`` when unknown)."""
+    spec = getattr(env, "spec", None)
+    if spec is None and hasattr(env, "get_attr"):
+        try:
+            spec = env.get_attr("spec", [0])[0]
+        except (AttributeError, IndexError):
+            spec = None
+    return spec if hasattr(spec, "id") else None
 
 
 class Demonstrations:
@@ -386,11 +398,19 @@ class Demonstrations:
             problems += found or data_mismatches(
                 data, desc, "observations" if attr == "observation_space" else "actions"
             )
+        env_name = self.metadata.get("env_id")
         if problems:
-            env_name = self.metadata.get("env_id")
             raise ValueError(
                 f"demonstrations (env_id={env_name!r}) are not compatible with this env: "
                 + "; ".join(problems)
+            )
+        spec = _env_spec(env)
+        if env_name and spec is not None and spec.id != env_name:
+            warnings.warn(
+                f"demonstrations recorded on {env_name!r} are used on {spec.id!r}: the spaces match, but the "
+                "expert's behaviour may not fit this env",
+                UserWarning,
+                stacklevel=2,
             )
 
     # ------------------------------------------------------------------ persistence

@@ -53,7 +53,9 @@ def _resolve_env(
     """The env to record from and whether ``record`` owns (and must close) it."""
     if isinstance(env_or_id, str):
         try:
-            return gym.make(env_or_id, **(env_kwargs or {})), True
+            from sb3_rirl.envs import make_env
+
+            return make_env(env_or_id, **(env_kwargs or {})), True
         except gym.error.Error as exc:
             raise ValueError(f"cannot make env {env_or_id!r}: {exc}") from exc
     if env_kwargs:

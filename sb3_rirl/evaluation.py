@@ -148,10 +148,10 @@ def make_env_fn(
     zoo.register_envs()
     if env_id not in gym.registry:
         raise ValueError(f"unknown environment id {env_id!r} (not in the gymnasium registry)")
+    from sb3_rirl.envs import make_env
+
     kwargs = dict(env_kwargs or {})
-    if render_mode is not None:
-        kwargs["render_mode"] = render_mode
-    return lambda: gym.make(env_id, **kwargs)
+    return lambda: make_env(env_id, render_mode, **kwargs)
 
 
 def evaluate_model(
@@ -482,12 +482,30 @@ def load_model(
     ``algo`` defaults to the one named in an rl-zoo3 path. The normaliser is looked up as rl-zoo3 saves it
     (``<run>/<env_id>/vecnormalize.pkl``) or next to the zip (``vecnormalize.pkl``).
     """
-    from sb3_rirl.zoo import get_algo
+    from sb3_rirl.zoo import ADVERSARIAL_ALGOS, get_algo
 
     model_path = find_model(path, env_id)
     algo = algo or infer_algo(model_path)
     if algo is None:
         raise ValueError(f"cannot tell the algorithm of {model_path}: pass --algo")
+    entries = _zip_entries(model_path)
+    if "data" not in entries:
+        hint = (
+            " (it looks like a demonstrations file: pass it as demonstrations=...)"
+            if "actions.npy" in entries
+            else ""
+        )
+        raise ValueError(f"{model_path} is not a model saved by Stable-Baselines3{hint}")
+    has_disc = "discriminator.pth" in entries
+    if has_disc != (algo in ADVERSARIAL_ALGOS):
+        saved = (
+            "an adversarial algorithm (RIRL, IADRL or GAIL: it has a discriminator)"
+            if has_disc
+            else "a plain one"
+        )
+        raise ValueError(
+            f"{model_path} was saved by {saved}, but --algo {algo} was given: pass the algorithm it was trained with"
+        )
     model = get_algo(algo).load(model_path, device=device)
     normalizer = None
     for stats in (model_path.parent / env_id / "vecnormalize.pkl", model_path.parent / "vecnormalize.pkl"):
@@ -495,6 +513,15 @@ def load_model(
             normalizer = load_obs_normalizer(stats, env_id)
             break
     return model, normalizer
+
+
+def _zip_entries(path: Path) -> set[str]:
+    import zipfile
+
+    if not zipfile.is_zipfile(path):
+        raise ValueError(f"{path} is not a model saved by Stable-Baselines3 (not a zip archive)")
+    with zipfile.ZipFile(path) as archive:
+        return set(archive.namelist())
 
 
 def load_obs_normalizer(stats_path: str | os.PathLike, env_id: str) -> Callable[[Any], Any]:

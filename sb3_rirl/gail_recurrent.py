@@ -152,8 +152,8 @@ CONTEXTS = ("window", "carried")
 
 def _positive_int(name: str, value: Any, minimum: int = 1) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        kind = "a positive" if minimum == 1 else f"an integer >= {minimum},"
-        raise ValueError(f"discriminator_kwargs[{name!r}] must be {kind} integer, got {value!r}")
+        kind = "a positive integer" if minimum == 1 else f"an integer >= {minimum}"
+        raise ValueError(f"discriminator_kwargs[{name!r}] must be {kind}, got {value!r}")
     return int(value)
 
 
@@ -318,6 +318,14 @@ class EnvRewardRecorder(BaseCallback):
         self.n_recorded = 0
 
     def _on_step(self) -> bool:
+        rewards = np.asarray(self.locals["rewards"], dtype=np.float64)
+        if not np.isfinite(rewards).all():
+            envs = np.flatnonzero(~np.isfinite(rewards)).tolist()
+            raise ValueError(
+                f"non-finite env reward {rewards[envs].tolist()} from env index(es) {envs} at step "
+                f"{self.n_recorded} of the rollout (timestep {self.num_timesteps}): the env must return finite "
+                "rewards (wrap it in stable_baselines3's VecCheckNan to find the source)"
+            )
         if self.n_recorded < self.rewards.shape[0]:
             self.rewards[self.n_recorded] = self.locals["rewards"]
             vec_normalize = self._reward_normalizer()
@@ -428,6 +436,9 @@ class AdversarialMixin(BehaviorCloningMixin):
                 "demonstrations must be a sb3_rirl.demos.Demonstrations, a path to a saved dataset, or None; "
                 f"got {type(demonstrations).__name__}"
             )
+        if isinstance(demonstrations, (str, os.PathLike)):
+            # resolved now: a saved model keeps a path that still works when loaded from another directory
+            demonstrations = os.path.abspath(os.fspath(demonstrations))
         self.demonstrations = demonstrations
         self.mu = mu
         self.reward_form = reward_form
@@ -449,6 +460,15 @@ class AdversarialMixin(BehaviorCloningMixin):
 
     # ------------------------------------------------------------------ set-up, validation, seeds
     def _check_adversarial_arguments(self) -> None:
+        n_steps = self.n_steps
+        if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 1:
+            raise ValueError(f"n_steps must be a positive integer, got {n_steps!r}")
+        batch_size = getattr(self, "batch_size", 2)
+        if isinstance(batch_size, (int, np.integer)) and not isinstance(batch_size, bool) and batch_size < 2:
+            # SB3's PPO asserts it; RecurrentPPO does not, and a 1-sample advantage normalisation is NaN
+            raise ValueError(
+                f"batch_size must be > 1 (advantages are normalised per minibatch), got {batch_size}"
+            )
         self._disc_config = resolve_discriminator_kwargs(
             self.discriminator_kwargs, self.discriminator_class.is_recurrent, self.n_steps
         )
@@ -514,6 +534,12 @@ class AdversarialMixin(BehaviorCloningMixin):
         if isinstance(source, Demonstrations):
             demos = source
         elif isinstance(source, (str, os.PathLike)):
+            if not os.path.isfile(source):
+                raise FileNotFoundError(
+                    f"{type(self).__name__}: the demonstrations file {os.fspath(source)!r} does not exist. Pass "
+                    f"demonstrations=<a Demonstrations or the path of one> (also at load: "
+                    f"{type(self).__name__}.load(path, env=env, demonstrations=...))"
+                )
             demos = Demonstrations.load(source)
         else:
             demos = self._record_demonstrations()
@@ -582,6 +608,7 @@ class AdversarialMixin(BehaviorCloningMixin):
             *super()._excluded_save_params(),  # type: ignore[misc]
             "_disc_state",
             "_disc_context",
+            "last_relabel_stats",
             "_env_reward_recorder",
             "_demonstrations",
             "_demonstrations_source",
@@ -629,12 +656,19 @@ class AdversarialMixin(BehaviorCloningMixin):
         elapsed = time.perf_counter() - start
         self.disc_seconds_total += elapsed
 
-        for key, value in stats.items():
-            self.logger.record(f"disc/{key}", value)
-        self.logger.record("reward/env", float(np.mean(raw_env)))
-        self.logger.record("reward/imitation", float(np.mean(r_im)))
-        self.logger.record("reward/compound", float(np.mean(self.mu * raw_env + (1.0 - self.mu) * r_im)))
-        self.logger.record("reward/env_share", _share(self.mu * raw_env, (1.0 - self.mu) * r_im))
+        rewards = {
+            "env": float(np.mean(raw_env)),
+            "imitation": float(np.mean(r_im)),
+            "compound": float(np.mean(self.mu * raw_env + (1.0 - self.mu) * r_im)),
+            "env_share": _share(self.mu * raw_env, (1.0 - self.mu) * r_im),
+        }
+        #: the last rollout's D statistics and reward magnitudes, as logged (for diagnostics)
+        self.last_relabel_stats = {
+            **{f"disc/{k}": v for k, v in stats.items()},
+            **{f"reward/{k}": v for k, v in rewards.items()},
+        }
+        for key, value in self.last_relabel_stats.items():
+            self.logger.record(key, value)
         self.logger.record("time/disc_seconds", elapsed)
 
     def _last_values(self) -> th.Tensor:
@@ -793,46 +827,61 @@ class AdversarialMixin(BehaviorCloningMixin):
                 logits = flat.reshape(n_envs, n_steps)
         return logits.T.cpu().numpy()
 
-    def _windowed_logits(self, features: th.Tensor, starts: th.Tensor) -> th.Tensor:
-        """Bounded-context logits ``(n_envs, n_steps)``; keeps the rollout's last steps as the next one's context."""
+    def _windowed_logits(self, features: th.Tensor, starts: th.Tensor, carry: bool = True) -> th.Tensor:
+        """Bounded-context logits ``(n_seq, T)`` of ``features`` ``(n_seq, T, F)``.
+
+        With ``carry`` the windows reach back into the previous rollout's last steps, and this rollout's
+        last steps are kept for the next one; without it the first step starts a context.
+        """
         cfg = self._disc_config
         context, stride = int(cfg.window_length), int(cfg.context_stride)  # type: ignore[arg-type]
         n_history = context - stride
-        if self._disc_context is None:  # nothing before this rollout: the first step starts a context
-            n_envs, _, n_features = features.shape
-            history = features.new_zeros((n_envs, n_history, n_features))
-            history_starts = starts.new_ones((n_envs, n_history))
+        previous = self._disc_context if carry else None
+        if previous is None:  # nothing before: the first step starts a context
+            n_seq, _, n_features = features.shape
+            history = features.new_zeros((n_seq, n_history, n_features))
+            history_starts = starts.new_ones((n_seq, n_history))
             starts = starts.clone()
             starts[:, 0] = 1.0
         else:
-            history, history_starts = self._disc_context
+            history, history_starts = previous
         all_features = th.cat([history, features], dim=1)
         all_starts = th.cat([history_starts, starts], dim=1)
-        if n_history > 0:
-            self._disc_context = (all_features[:, -n_history:], all_starts[:, -n_history:])
-        else:
-            self._disc_context = (all_features[:, :0], all_starts[:, :0])
+        if carry:
+            kept = all_features.shape[1] - n_history
+            self._disc_context = (all_features[:, kept:], all_starts[:, kept:])
         return self.discriminator.bounded_logits(  # type: ignore[attr-defined]
             all_features, all_starts, n_history, context, stride
         )
 
     def discriminator_logits(
-        self, observations: Observations, actions: np.ndarray, episode_starts: np.ndarray | None = None
+        self,
+        observations: Observations,
+        actions: np.ndarray,
+        episode_starts: np.ndarray | None = None,
+        context: str | None = None,
     ) -> np.ndarray:
-        """D's logits for one sequence of steps ``(T, ...)`` from a zero state (resets at ``episode_starts``).
+        """D's logits for one sequence of steps ``(T, ...)`` that starts an episode (resets at ``episode_starts``).
 
         For inspection and evaluation; observations are taken as given (already normalised, if needed).
+
+        :param context: for the recurrent D, ``"carried"`` (state carried from a zero state at the first step)
+            or ``"window"`` (each step from its bounded window, as in training); ``None``: the model's setting
         """
+        context = self._disc_config.context if context is None else context
+        if context not in CONTEXTS:
+            raise ValueError(f"context must be one of {list(CONTEXTS)}, got {context!r}")
         n = int(np.asarray(actions).shape[0])
         starts = (
             np.zeros(n, dtype=np.float32)
             if episode_starts is None
             else np.asarray(episode_starts, np.float32)
         )
+        starts_t = th.as_tensor(starts, device=self.device)
         with th.no_grad():
             features = self._features(_map_obs(observations, np.array), np.array(actions), (n,))
+            if self.discriminator.is_recurrent and context == "window":
+                return self._windowed_logits(features[None], starts_t[None], carry=False)[0].cpu().numpy()
             state = self.discriminator.initial_state(1, self.device)
-            logits, _ = self.discriminator.sequence_logits(
-                features, th.as_tensor(starts, device=self.device), state
-            )
+            logits, _ = self.discriminator.sequence_logits(features, starts_t, state)
         return logits.cpu().numpy()

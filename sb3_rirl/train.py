@@ -33,6 +33,18 @@ def with_default_conf(argv: Sequence[str], default_algo: str = "ppo") -> list[st
     return [*argv, "-conf", str(path)]
 
 
+def check_budget(argv: Sequence[str]) -> None:
+    """Refuse ``-n``/``--n-timesteps`` <= 0, which rl-zoo3 silently replaces with the YAML's budget."""
+    parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+    parser.add_argument("-n", "--n-timesteps", type=int, default=None)
+    known, _ = parser.parse_known_args(list(argv))
+    if known.n_timesteps is not None and known.n_timesteps <= 0:
+        raise SystemExit(
+            f"rirl train: error: -n/--n-timesteps must be positive, got {known.n_timesteps} "
+            "(omit it to train the YAML's n_timesteps)"
+        )
+
+
 def run_zoo(entry: str, argv: Sequence[str] | None = None, prog: str | None = None) -> None:
     """Run ``rl_zoo3.<entry>.<entry>()`` on ``argv`` (default ``sys.argv[1:]``) after :func:`zoo.register`.
 
@@ -45,6 +57,7 @@ def run_zoo(entry: str, argv: Sequence[str] | None = None, prog: str | None = No
     module = importlib.import_module(f"rl_zoo3.{entry}")
     saved = sys.argv
     if entry == "train":
+        check_budget(argv)
         argv = with_default_conf(argv)
     sys.argv = [prog or f"python -m sb3_rirl.{entry}", *argv]
     try:

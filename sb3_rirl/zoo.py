@@ -200,6 +200,18 @@ def _zoo_exp_manager() -> type:
         def _preprocess_hyperparams(self, hyperparams: dict[str, Any]):  # type: ignore[override]
             return super()._preprocess_hyperparams(translate_adversarial(self.algo, hyperparams))
 
+        def _maybe_normalize(self, env: Any, eval_env: bool) -> Any:  # type: ignore[override]
+            # non-finite observations/rewards/actions fail where they enter, naming the env index and step
+            from sb3_rirl.checks import VecCheckFinite
+
+            return super()._maybe_normalize(VecCheckFinite(env), eval_env)
+
+        def save_trained_model(self, model: Any) -> None:  # type: ignore[override]
+            from sb3_rirl.checks import check_finite_parameters
+
+            check_finite_parameters(model)  # a NaN model never replaces a good file
+            super().save_trained_model(model)
+
         def create_envs(self, n_envs: int, eval_env: bool = False, no_log: bool = False):  # type: ignore[override]
             from stable_baselines3.common.vec_env import DummyVecEnv, VecFrameStack, VecMonitor
 

@@ -2,7 +2,7 @@
 
 import os
 
-os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")
 
 import torch  # noqa: E402
 

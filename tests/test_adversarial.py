@@ -197,7 +197,7 @@ def test_discriminator_trains_and_logs_every_key(demos):
     assert any(not th.equal(a, b) for a, b in zip(before, model.discriminator.parameters(), strict=True))
     keys = {
         "disc/loss", "disc/expert_acc", "disc/policy_acc", "disc/expert_estimate", "disc/policy_estimate",
-        "reward/env", "reward/imitation", "reward/compound", "time/disc_seconds",
+        "reward/env", "reward/imitation", "reward/compound", "reward/env_share", "time/disc_seconds",
     }  # fmt: skip
     last = writer.records[-1]
     assert keys <= set(last)
@@ -205,6 +205,35 @@ def test_discriminator_trains_and_logs_every_key(demos):
     # rollout/ep_rew_mean stays the true env return: CartPole pays 1 per step, whatever D says
     assert last["rollout/ep_rew_mean"] == pytest.approx(last["rollout/ep_len_mean"])
     assert model.disc_seconds_total > 0
+
+
+def test_input_noise_changes_d_but_not_the_policy_streams(demos):
+    """Noise on D's inputs comes from D's own stream: with mu=1 the policy is the same with or without it."""
+    models = [  # each built and trained in turn: the seed is set at construction
+        tiny_rirl(
+            cartpole_env(), demos, mu=1.0, discriminator_kwargs=dict(TINY_RECURRENT_D, input_noise=noise)
+        ).learn(2 * 2 * N_STEPS)
+        for noise in (0.0, 0.5)
+    ]
+    plain, noisy = (dict(m.policy.state_dict()) for m in models)
+    assert all(th.equal(plain[k], noisy[k]) for k in plain)
+    d_plain, d_noisy = (list(m.discriminator.parameters()) for m in models)
+    assert any(not th.equal(a, b) for a, b in zip(d_plain, d_noisy, strict=True))
+    assert models[0].last_relabel_stats["reward/env_share"] == pytest.approx(1.0)
+
+
+def test_discriminator_logits_contexts_agree_on_short_sequences_and_differ_on_long(demos):
+    model = tiny_rirl(cartpole_env(), demos, discriminator_kwargs=dict(TINY_RECURRENT_D, context_stride=1))
+    model.learn(2 * 2 * N_STEPS)
+    obs, actions = demos.transitions()
+    n = demos.episode_slices[0].stop
+    carried = model.discriminator_logits(obs[:n], actions[:n], context="carried")
+    window = model.discriminator_logits(obs[:n], actions[:n], context="window")
+    assert n > 8 and np.allclose(carried[:8], window[:8], atol=1e-6)  # within the first window: the same
+    assert not np.allclose(carried[8:], window[8:], atol=1e-4)
+    assert np.array_equal(model.discriminator_logits(obs[:n], actions[:n]), window)  # the model's default
+    with pytest.raises(ValueError, match="context must be one of"):
+        model.discriminator_logits(obs[:n], actions[:n], context="all")
 
 
 def test_gradient_penalty_label_smoothing_and_accuracy_cap_run(demos):
@@ -313,6 +342,22 @@ def test_demonstrations_from_a_path(tmp_path, demos):
         ({"discriminator_kwargs": {"max_accuracy": 0.2}}, ValueError, "max_accuracy"),
         ({"discriminator_kwargs": {"activation_fn": "relu"}}, ValueError, "activation_fn"),
         ({"discriminator_kwargs": [1]}, TypeError, "discriminator_kwargs must be a dict"),
+        (
+            {"discriminator_kwargs": {"context": "full"}},
+            ValueError,
+            r"'context'\] must be one of \['window', 'carried'\]",
+        ),
+        (
+            {"discriminator_kwargs": {"context_stride": 9}},
+            ValueError,
+            r"context_stride'\] \(9\) must be <= window_length",
+        ),
+        (
+            {"discriminator_kwargs": {"context_stride": 0}},
+            ValueError,
+            "context_stride'\\] must be a positive",
+        ),
+        ({"discriminator_kwargs": {"input_noise": -0.1}}, ValueError, "input_noise"),
     ],
 )
 def test_invalid_arguments_fail_at_construction(kwargs, error, match):

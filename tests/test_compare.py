@@ -151,6 +151,35 @@ def test_compare_resumes_without_retraining(finished, tiny):
     assert not compare.is_done(finished, changed[0])
 
 
+def test_changed_test_settings_re_evaluate_without_retraining(tmp_path):
+    """Only the final test's settings changed: the trained model is re-tested, never retrained, and no
+    merged table from the earlier settings is left while the runs change."""
+    out = tmp_path / "cmp"
+    args = ["compare", "--env", "CartPole-v1", "--algos", "ppo", "--seeds", "1", "--timesteps", "128", "-q",
+            "--out", str(out), "-params", "n_envs:1", "n_steps:64", "batch_size:64"]  # fmt: skip
+    assert cli.main([*args, "--eval-episodes", "2"]) == 0
+    folder = out / "runs" / "ppo" / "seed_0"
+    model_zip = next(folder.glob("zoo/**/CartPole-v1.zip"))
+    trained = (model_zip.stat().st_mtime_ns, (folder / "trained.json").read_text())
+    assert len(compare._read_rows(out / "evaluation.csv")) == 2 * 2  # episodes x modes
+    seen = {}
+    real = compare.evaluate_run
+
+    def spy(spec, out_, model=None, normalize=None):
+        seen["results_md"] = (out / compare.TABLE).exists()
+        return real(spec, out_, model, normalize)
+
+    compare.evaluate_run = spy
+    try:
+        assert cli.main([*args, "--eval-episodes", "3", "--jobs", "1"]) == 0
+    finally:
+        compare.evaluate_run = real
+    assert seen == {"results_md": False}  # the old table was gone before the run changed
+    assert (model_zip.stat().st_mtime_ns, (folder / "trained.json").read_text()) == trained
+    assert len(compare._read_rows(out / "evaluation.csv")) == 3 * 2
+    assert json.loads((folder / "done.json").read_text())["spec"]["eval_episodes"] == 3
+
+
 def test_unfinished_run_is_redone(tmp_path):
     spec = compare.make_specs(
         "CartPole-v1",

@@ -219,6 +219,30 @@ def test_demonstrations_path_survives_save_and_load(tmp_path, demos):
     assert loaded.expert_demonstrations == demos
 
 
+def test_relative_demonstrations_path_works_from_another_directory(tmp_path, demos, monkeypatch):
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    monkeypatch.chdir(tmp_path / "a")
+    demos.save("d.npz")
+    model = RIRL("MlpLstmPolicy", cartpole_env(), demonstrations="d.npz", policy_kwargs=TINY_POLICY,
+                 discriminator_kwargs=TINY_RECURRENT_D, **PPO_ARGS)  # fmt: skip
+    model.save("m.zip")
+    monkeypatch.chdir(tmp_path / "b")
+    loaded = RIRL.load(tmp_path / "a" / "m.zip", env=cartpole_env())
+    assert loaded.demonstrations == str(tmp_path / "a" / "d.npz")
+    loaded.learn(2 * N_STEPS)
+    assert loaded.expert_demonstrations == demos
+    (tmp_path / "a" / "d.npz").unlink()
+    moved = RIRL.load(tmp_path / "a" / "m.zip", env=cartpole_env())
+    with pytest.raises(
+        FileNotFoundError, match=r"does not exist.*RIRL.load\(path, env=env, demonstrations=\.\.\.\)"
+    ):
+        moved.learn(2 * N_STEPS)
+    again = RIRL.load(tmp_path / "a" / "m.zip", env=cartpole_env(), demonstrations=demos)
+    again.learn(2 * N_STEPS)
+    assert again.expert_demonstrations == demos
+
+
 def test_loading_a_rirl_file_with_recurrent_ppo_fails_clearly(tmp_path, demos):
     model = RIRL("MlpLstmPolicy", cartpole_env(), demonstrations=demos, policy_kwargs=TINY_POLICY,
                  discriminator_kwargs=TINY_RECURRENT_D, **PPO_ARGS)  # fmt: skip

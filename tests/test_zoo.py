@@ -81,7 +81,10 @@ def test_every_entry_constructs_its_model(algo, env_id):
 
         from sb3_rirl.envs import StoreVecEnv
 
-        assert isinstance(model.env, VecMonitor) and isinstance(model.env.venv, StoreVecEnv)
+        from sb3_rirl.checks import VecCheckFinite
+
+        assert isinstance(model.env, VecCheckFinite)  # the non-finite check, then the monitor
+        assert isinstance(model.env.venv, VecMonitor) and isinstance(model.env.venv.venv, StoreVecEnv)
     entry = zoo.load_hyperparams(algo, env_id)
     if "mu" in entry:
         assert model.mu == pytest.approx(entry["mu"])

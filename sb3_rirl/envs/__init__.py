@@ -49,8 +49,20 @@ def _register() -> None:
 
 def make_store_env(env_id: str, render_mode: str | None = None, **overrides: Any) -> gym.Env:
     """``gym.make(env_id, **overrides)`` with gymnasium's ``TimeLimit`` matching the (overridden) ``max_steps``."""
+    limit = overrides.pop("max_episode_steps", None)
     config = get_config(env_id, **overrides)
-    return gym.make(env_id, render_mode=render_mode, max_episode_steps=config.max_steps, **overrides)
+    return gym.make(env_id, render_mode=render_mode, max_episode_steps=limit or config.max_steps, **overrides)
+
+
+def make_env(env_id: str, render_mode: str | None = None, **overrides: Any) -> gym.Env:
+    """The one single-env factory of the tooling (training's vectorised stores aside): store ids through
+    :func:`make_store_env` (so a ``max_steps`` override also moves the time limit, as in training), any
+    other id through ``gym.make``."""
+    if env_id in ENV_IDS:
+        return make_store_env(env_id, render_mode=render_mode, **overrides)
+    if render_mode is not None:
+        overrides["render_mode"] = render_mode
+    return gym.make(env_id, **overrides)
 
 
 _register()
@@ -58,6 +70,7 @@ _register()
 _racetrack.register()
 
 __all__ = [
+    "make_env",
     "DEFAULT_OBS_LAYOUT",
     "ENV_IDS",
     "INFO_KEYS",

@@ -315,10 +315,21 @@ def racks_readable(config: StoreConfig, layout: Layout) -> np.ndarray:
 
 def generate_layout(config: StoreConfig, rng: np.random.Generator) -> Layout:
     """A random layout satisfying clearance and readability, or ``ValueError`` after ``layout_attempts``."""
+    unreadable = 0  # attempts that placed everything but left a rack out of reading range
     for _ in range(config.layout_attempts):
         layout = _try_layout(config, rng)
         if layout is not None and racks_readable(config, layout).all():
             return layout
+        unreadable += layout is not None
+    if unreadable > config.layout_attempts // 2:
+        reach = config.robot_radius + 1.5 * config.grid_resolution
+        raise ValueError(
+            f"could not generate a store layout in {config.layout_attempts} attempts for config {config!r}: "
+            "the objects fit, but in "
+            f"{unreadable} attempts some rack had no tag within read_range ({config.read_range} m) of the free "
+            f"space around it (a robot next to a rack is about {reach:.2f} m from its nearest tag): increase "
+            "read_range, or reduce rack_radius / clearance"
+        )
     raise ValueError(
         f"could not generate a store layout in {config.layout_attempts} attempts for config {config!r}: "
         "too many racks/obstacles for the room at this clearance (reduce n_racks, n_obstacles, clearance or "

@@ -58,6 +58,11 @@ class StoreVecEnv(VecEnv):
         action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         super().__init__(n_envs, self.world.observation_space, action_space)
 
+    @property
+    def spec(self) -> EnvSpec | None:
+        """The single store's EnvSpec (what ``VecMonitor`` names in its header), ``None`` for a custom config."""
+        return self._spec
+
     def _make_spec(self) -> EnvSpec | None:
         """The EnvSpec a ``gym.make(spec)`` would rebuild one identical single store from."""
         if self.env_id is None:

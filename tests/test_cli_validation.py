@@ -1,0 +1,178 @@
+"""Bad command-line values are refused before anything trains or is written, with a message naming them."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sb3_rirl import cli
+from sb3_rirl.train import check_budget
+
+COMPARE = ["compare", "--env", "CartPole-v1", "--algos", "ppo", "-q"]
+
+
+@pytest.mark.parametrize(
+    ("flag", "value", "message"),
+    [
+        ("--timesteps", "0", "must be >= 1, got 0"),
+        ("--timesteps", "-5", "must be >= 1, got -5"),
+        ("--eval-episodes", "0", "must be >= 1, got 0"),
+        ("--n-eval-envs", "0", "must be >= 1, got 0"),
+        ("--seeds", "0", "must be >= 1, got 0"),
+        ("--jobs", "0", "must be >= 1, got 0"),
+        ("--curve-episodes", "0", "must be >= 1, got 0"),
+        ("--eval-freq", "-1", "must be >= 0, got -1"),
+        ("--timesteps", "1e5", "expected an integer, got '1e5'"),
+    ],
+)
+def test_compare_refuses_non_positive_counts(tmp_path, capsys, flag, value, message):
+    out = tmp_path / "out"
+    with pytest.raises(SystemExit) as exc:
+        cli.main([*COMPARE, flag, value, "--out", str(out)])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert flag in err and message in err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--algos", "ppo", "ppo"], "algorithm(s) ppo given more than once"),
+        (["--seed-list", "0", "1", "0"], "seed(s) 0 given more than once"),
+    ],
+)
+def test_compare_refuses_repeated_algorithms_and_seeds(tmp_path, capsys, extra, message):
+    out = tmp_path / "out"
+    assert cli.main([*COMPARE, *extra, "--out", str(out)]) == 2
+    assert message in capsys.readouterr().err
+    assert not (out / "runs").exists()
+
+
+@pytest.mark.parametrize(("flag", "value"), [("--episodes", "0"), ("--n-envs", "0")])
+def test_evaluate_refuses_non_positive_counts(capsys, flag, value):
+    with pytest.raises(SystemExit):
+        cli.main(["evaluate", "expert", "--env", "RFIDStoreSmall-v0", flag, value])
+    assert f"{flag}: must be >= 1" in capsys.readouterr().err.replace("argument ", "")
+
+
+@pytest.mark.parametrize("argv", [["-n", "0"], ["--n-timesteps", "-1"], ["--algo", "ppo", "-n=-3"]])
+def test_train_refuses_a_non_positive_budget(argv):
+    with pytest.raises(SystemExit, match="must be positive.*omit it to train the YAML's n_timesteps"):
+        check_budget(argv)
+
+
+def test_train_budget_check_leaves_other_flags_alone():
+    check_budget(["--algo", "rirl", "-n", "100", "--n-jobs", "0", "--n-trials", "0"])
+    check_budget(["--algo", "rirl"])
+
+
+def test_demos_knows_the_novel_twin_experts_and_refuses_to_overwrite(tmp_path, monkeypatch, capsys):
+    from sb3_rirl import demos_cli, experts, zoo
+
+    class Pusher:  # stands in for the twin's trained model
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            return np.ones(len(obs), dtype=np.int64), state
+
+    monkeypatch.setattr(zoo, "_load_twin", lambda twin_id, seed: Pusher())
+    monkeypatch.setattr(
+        experts, "_REGISTRY", {k: v for k, v in experts._REGISTRY.items() if "NoVel" not in k}
+    )
+    out = tmp_path / "d.npz"
+    args = ["--env", "CartPoleNoVel-v1", "--episodes", "1", "--out", str(out)]
+    assert demos_cli.main(args) == 0 and out.is_file()
+    with pytest.raises(SystemExit):
+        demos_cli.main(args)
+    assert "exists; pass --force to overwrite it" in capsys.readouterr().err
+    assert demos_cli.main([*args, "--force", "--env-kwargs", "max_episode_steps:5"]) == 0
+    assert demos_cli.main([*args, "--force", "--env-kwargs", '{"max_episode_steps": 5}']) == 0
+
+
+@pytest.mark.parametrize(
+    ("values", "expected"),
+    [
+        (["max_steps:300", "n_racks:4"], {"max_steps": 300, "n_racks": 4}),
+        (['{"max_steps": 300}'], {"max_steps": 300}),
+    ],
+)
+def test_env_kwargs_take_pairs_or_json_everywhere(values, expected):
+    for command in (["evaluate", "expert", "--env", "X"], ["render", "expert", "--env", "X"]):
+        args = cli.build_parser().parse_args([*command, "--env-kwargs", *values])
+        assert args.env_kwargs == expected
+
+
+def test_max_steps_above_the_registered_limit_holds_in_evaluate_render_and_demos():
+    """Training honours max_steps=1000 on Small (registered limit 450): testing and recording must too."""
+    from sb3_rirl import demos, evaluation
+
+    env = evaluation.make_env_fn("RFIDStoreSmall-v0", {"max_steps": 1000})()
+    assert env.spec.max_episode_steps == 1000
+    still = lambda obs: np.zeros(2, dtype=np.float32)  # noqa: E731  never finishes: runs to the limit
+    recorded = demos.record("RFIDStoreSmall-v0", expert=still, n_episodes=1, env_kwargs={"max_steps": 1000})
+    assert recorded.episode_lengths.tolist() == [1000]
+
+
+def test_racetrack_render_draws_every_frame(tmp_path):
+    """Under SDL's "dummy" driver highway-env's viewer disables itself: one black frame. Every step must show."""
+    import os
+    import subprocess
+    import sys
+
+    from PIL import Image, ImageSequence
+
+    out = tmp_path / "race.gif"
+    cmd = [sys.executable, "-m", "sb3_rirl.cli", "render", "expert", "--env", "RacetrackNoVel-v0", "--max-steps", "8",
+           "--out", str(out)]  # fmt: skip
+    proc = subprocess.run(
+        cmd, env={**os.environ, "SDL_VIDEODRIVER": "dummy"}, capture_output=True, text=True, timeout=300
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    frames = [np.asarray(f.convert("RGB")) for f in ImageSequence.Iterator(Image.open(out))]
+    assert len(frames) == 9  # the reset frame and one per step
+    assert len({f.tobytes() for f in frames}) == len(frames) and min(f.mean() for f in frames) > 10
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"n_steps": 0}, "n_steps must be a positive integer, got 0"),
+        ({"batch_size": 1}, "batch_size must be > 1"),
+        ({"discriminator_kwargs": {"n_updates": 2.5}}, r"'n_updates'\] must be an integer >= 0, got 2.5$"),
+    ],
+)
+def test_constructor_errors_name_the_real_cause(kwargs, message):
+    from adversarial_fixtures import cartpole_env
+
+    from sb3_rirl.rirl import RIRL
+
+    with pytest.raises(ValueError, match=message):
+        RIRL("MlpLstmPolicy", cartpole_env(), **{"n_steps": 16, "batch_size": 16, **kwargs})
+
+
+def test_loading_errors_name_the_real_cause(tmp_path):
+    from adversarial_fixtures import TINY_POLICY, TINY_RECURRENT_D, cartpole_demos, cartpole_env
+
+    from sb3_rirl import evaluation
+    from sb3_rirl.rirl import RIRL
+
+    demos = cartpole_demos()
+    model = RIRL("MlpLstmPolicy", cartpole_env(), demonstrations=demos, n_steps=16, batch_size=16,
+                 policy_kwargs=TINY_POLICY, discriminator_kwargs=TINY_RECURRENT_D)  # fmt: skip
+    model.save(tmp_path / "m.zip")
+    with pytest.raises(ValueError, match=r"saved by an adversarial algorithm .* but --algo ppo was given"):
+        evaluation.load_model(tmp_path / "m.zip", "CartPoleNoVel-v1", "ppo")
+    demos.save(tmp_path / "d.npz")
+    with pytest.raises(
+        ValueError, match="not a model saved by Stable-Baselines3 .it looks like a demonstrations file"
+    ):
+        evaluation.load_model(tmp_path / "d.npz", "CartPoleNoVel-v1", "rirl")
+    (tmp_path / "junk.zip").write_text("not a zip")
+    with pytest.raises(ValueError, match="not a zip archive"):
+        evaluation.load_model(tmp_path / "junk.zip", "CartPoleNoVel-v1", "rirl")
+
+
+def test_a_short_read_range_is_named_as_the_cause():
+    import gymnasium as gym
+
+    with pytest.raises(ValueError, match=r"no tag within read_range \(0.05 m\).*increase read_range"):
+        gym.make("RFIDStoreSmall-v0", read_range=0.05).reset(seed=0)
