@@ -79,9 +79,8 @@ def test_every_entry_constructs_its_model(algo, env_id):
     if env_id in STORE_IDS:  # the batched store env, monitored
         from stable_baselines3.common.vec_env import VecMonitor
 
-        from sb3_rirl.envs import StoreVecEnv
-
         from sb3_rirl.checks import VecCheckFinite
+        from sb3_rirl.envs import StoreVecEnv
 
         assert isinstance(model.env, VecCheckFinite)  # the non-finite check, then the monitor
         assert isinstance(model.env.venv, VecMonitor) and isinstance(model.env.venv.venv, StoreVecEnv)
