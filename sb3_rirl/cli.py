@@ -55,6 +55,7 @@ def _int_at_least(minimum: int) -> Any:
 
 
 POSITIVE = _int_at_least(1)
+SEED = _int_at_least(0)  # gymnasium refuses negative seeds
 
 
 def _modes(args: argparse.Namespace) -> tuple[str, ...]:
@@ -131,7 +132,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--env", required=True, help="environment id")
     ev.add_argument("--algo", default=None, help="algorithm of the model (default: from an rl-zoo3 path)")
     ev.add_argument("--episodes", type=POSITIVE, default=200)
-    ev.add_argument("--seed", type=int, default=0, help="episode i uses seed+i (model and expert alike)")
+    ev.add_argument("--seed", type=SEED, default=0, help="episode i uses seed+i (model and expert alike)")
     ev.add_argument("--n-envs", type=POSITIVE, default=8, help="environments stepped side by side")
     ev.add_argument("--no-expert", action="store_true", help="skip the expert reference (no efficiency)")
     ev.add_argument("--out", default=None, help="folder for episodes.csv and summary.json")
@@ -144,7 +145,7 @@ def build_parser() -> argparse.ArgumentParser:
     rd.add_argument("--env", required=True)
     rd.add_argument("--algo", default=None)
     rd.add_argument("--out", default="episode.gif", help=".gif (Pillow) or .mp4 (imageio-ffmpeg)")
-    rd.add_argument("--seed", type=int, default=0)
+    rd.add_argument("--seed", type=SEED, default=0)
     rd.add_argument("--fps", type=POSITIVE, default=30)
     rd.add_argument("--max-steps", type=POSITIVE, default=None)
     group = rd.add_mutually_exclusive_group()
@@ -158,7 +159,7 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--algos", nargs="+", default=["ppo", "gail", "iadrl", "rirl"])
     cp.add_argument("--seeds", type=POSITIVE, default=3, help="number of seeds (0..n-1)")
     cp.add_argument(
-        "--seed-list", type=int, nargs="+", default=None, help="explicit seeds (instead of --seeds)"
+        "--seed-list", type=SEED, nargs="+", default=None, help="explicit seeds (instead of --seeds)"
     )
     cp.add_argument(
         "--timesteps", type=POSITIVE, default=None, help="training budget of every run (default: the YAML's)"
@@ -168,7 +169,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--jobs", type=POSITIVE, default=None, help="parallel training processes (default: CPU cores)"
     )
     cp.add_argument("--eval-episodes", type=POSITIVE, default=200)
-    cp.add_argument("--eval-seed", type=int, default=10_000)
+    cp.add_argument("--eval-seed", type=SEED, default=10_000)
     cp.add_argument("--n-eval-envs", type=POSITIVE, default=8)
     cp.add_argument(
         "--eval-freq",
@@ -211,6 +212,7 @@ def _load(model: str, env_id: str, algo: str | None):
 def _evaluate(args: argparse.Namespace) -> int:
     from sb3_rirl import evaluation
 
+    _check_out_folder(None if args.out is None else os.path.join(args.out, "summary.json"))
     model, normalize = _load(args.model, args.env, args.algo)
     episodes, summaries = evaluation.evaluate(
         model,
@@ -241,11 +243,23 @@ def _evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_out_folder(path: str | None) -> None:
+    """Refuse an output path under a file before any work is done."""
+    if path is None:
+        return
+    for parent in Path(path).absolute().parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise ValueError(f"cannot write {path}: {parent} is a file, not a folder")
+            return
+
+
 def _render(args: argparse.Namespace) -> int:
     from sb3_rirl import evaluation
 
     if os.environ.get("SDL_VIDEODRIVER") == "dummy":  # highway-env's viewer draws nothing under it
         os.environ["SDL_VIDEODRIVER"] = "offscreen"
+    _check_out_folder(args.out)
 
     model, normalize = _load(args.model, args.env, args.algo)
     frames, metrics = evaluation.record_frames(

@@ -11,7 +11,7 @@ import gymnasium as gym
 
 import sb3_rirl  # noqa: F401  (registers the store environments)
 from sb3_rirl import zoo
-from sb3_rirl.cli import add_env_kwargs
+from sb3_rirl.cli import POSITIVE, SEED, add_env_kwargs
 from sb3_rirl.demos import record
 from sb3_rirl.experts import get_expert, registered_experts
 
@@ -24,8 +24,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--env", required=True, help="gymnasium env id with a registered expert, e.g. RFIDStoreSmall-v0"
     )
-    parser.add_argument("--episodes", type=int, default=20, help="number of episodes (default 20)")
-    parser.add_argument("--seed", type=int, default=0, help="episode i is reset with seed + i (default 0)")
+    parser.add_argument("--episodes", type=POSITIVE, default=20, help="number of episodes (default 20)")
+    parser.add_argument("--seed", type=SEED, default=0, help="episode i is reset with seed + i (default 0)")
     parser.add_argument(
         "--out", default=None, help="output .npz path (written atomically; omitted: just print the summary)"
     )

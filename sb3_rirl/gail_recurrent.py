@@ -33,9 +33,11 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 import os
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -160,7 +162,9 @@ def _positive_int(name: str, value: Any, minimum: int = 1) -> int:
 def _number(name: str, value: Any, low: float, high: float, *, high_open: bool = False) -> float:
     ok = isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool)
     if ok:
-        ok = low <= float(value) < high if high_open else low <= float(value) <= high
+        ok = math.isfinite(float(value)) and (
+            low <= float(value) < high if high_open else low <= float(value) <= high
+        )
     if not ok:
         bracket = ")" if high_open else "]"
         raise ValueError(f"{name} must be a number in [{low}, {high}{bracket}, got {value!r}")
@@ -180,13 +184,19 @@ def _learning_rate_schedule(value: float | str | Schedule) -> Schedule:
             raise ValueError(
                 f"discriminator_kwargs['learning_rate']: cannot read a number in {value!r}"
             ) from e
-        if start <= 0:
+        if not 0 < start < math.inf:
             raise ValueError(f"discriminator_kwargs['learning_rate'] must be positive, got {value!r}")
         return LinearSchedule(start, 0.0, 1.0)
     if callable(value):
         return value
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) or value <= 0:
-        raise ValueError(f"discriminator_kwargs['learning_rate'] must be positive, got {value!r}")
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float, np.floating))
+        or not 0 < value < math.inf
+    ):
+        raise ValueError(
+            f"discriminator_kwargs['learning_rate'] must be a positive finite number, got {value!r}"
+        )
     return ConstantSchedule(float(value))
 
 
@@ -212,7 +222,7 @@ def resolve_discriminator_kwargs(
         )
     cfg = DiscriminatorConfig(**kwargs)
     net_arch = cfg.net_arch
-    if isinstance(net_arch, (int, str)) or not all(
+    if not isinstance(net_arch, (list, tuple)) or not all(
         isinstance(u, (int, np.integer)) and not isinstance(u, bool) and u > 0 for u in net_arch
     ):
         raise ValueError(
@@ -452,6 +462,11 @@ class AdversarialMixin(BehaviorCloningMixin):
         self._imitation_reward_rms: RunningMeanStd | None = None
         self._demonstrations: Demonstrations | None = None
         self._demonstrations_source: Any = None
+        for name, minimum in (("n_steps", 1), ("batch_size", 2)):  # checked before the base class asserts
+            value = kwargs.get(name, minimum)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+                # SB3's PPO asserts batch_size > 1; RecurrentPPO does not, and a 1-sample normalisation is NaN
+                raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
         if kwargs.get("policy_kwargs") is None:
             kwargs["policy_kwargs"] = copy.deepcopy(self.default_policy_kwargs)
         super().__init__(policy, env, _init_setup_model=False, **kwargs)  # type: ignore[call-arg]
@@ -460,15 +475,6 @@ class AdversarialMixin(BehaviorCloningMixin):
 
     # ------------------------------------------------------------------ set-up, validation, seeds
     def _check_adversarial_arguments(self) -> None:
-        n_steps = self.n_steps
-        if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 1:
-            raise ValueError(f"n_steps must be a positive integer, got {n_steps!r}")
-        batch_size = getattr(self, "batch_size", 2)
-        if isinstance(batch_size, (int, np.integer)) and not isinstance(batch_size, bool) and batch_size < 2:
-            # SB3's PPO asserts it; RecurrentPPO does not, and a 1-sample advantage normalisation is NaN
-            raise ValueError(
-                f"batch_size must be > 1 (advantages are normalised per minibatch), got {batch_size}"
-            )
         self._disc_config = resolve_discriminator_kwargs(
             self.discriminator_kwargs, self.discriminator_class.is_recurrent, self.n_steps
         )
@@ -598,6 +604,23 @@ class AdversarialMixin(BehaviorCloningMixin):
             return False
         self.relabel_rollout(rollout_buffer)
         return True
+
+    def save(self, path: Any, exclude: Any = None, include: Any = None) -> None:
+        """SB3's ``save``, written to a temporary file first and then renamed over ``path``: a run killed
+        while saving leaves the previous file whole (a file object is written to directly)."""
+        if not isinstance(path, (str, os.PathLike)):
+            return super().save(path, exclude, include)  # type: ignore[misc]
+        final = Path(path)
+        if final.suffix == "":  # SB3's convention: "model" is saved as "model.zip"
+            final = Path(f"{final}.zip")
+        final.parent.mkdir(parents=True, exist_ok=True)
+        tmp = final.with_name(f".{final.name}.{os.getpid()}.tmp.zip")
+        try:
+            super().save(tmp, exclude, include)  # type: ignore[misc]
+            os.replace(tmp, final)
+        finally:
+            tmp.unlink(missing_ok=True)
+        return None
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts, other = super()._get_torch_save_params()  # type: ignore[misc]

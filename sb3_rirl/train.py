@@ -10,8 +10,10 @@ Every rl-zoo3 flag works as usual (``-n``, ``--seed``, ``--eval-freq``, ``-P``, 
 from __future__ import annotations
 
 import argparse
+import shutil
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 from sb3_rirl import zoo
 
@@ -45,6 +47,24 @@ def check_budget(argv: Sequence[str]) -> None:
         )
 
 
+def _log_folder(argv: Sequence[str]) -> Path:
+    parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+    parser.add_argument("-f", "--log-folder", default="logs")
+    return Path(parser.parse_known_args(list(argv))[0].log_folder)
+
+
+def _folders(root: Path) -> set[Path]:
+    return {p for p in root.rglob("*") if p.is_dir()} | ({root} if root.is_dir() else set())
+
+
+def _holds_nothing(folder: Path) -> bool:
+    """No model, and no CSV with a data row (Monitor files of a run that never finished an episode)."""
+    for path in folder.rglob("*"):
+        if path.suffix == ".zip" or (path.suffix == ".csv" and len(path.read_text().splitlines()) > 2):
+            return False
+    return True
+
+
 def run_zoo(entry: str, argv: Sequence[str] | None = None, prog: str | None = None) -> None:
     """Run ``rl_zoo3.<entry>.<entry>()`` on ``argv`` (default ``sys.argv[1:]``) after :func:`zoo.register`.
 
@@ -60,8 +80,15 @@ def run_zoo(entry: str, argv: Sequence[str] | None = None, prog: str | None = No
         check_budget(argv)
         argv = with_default_conf(argv)
     sys.argv = [prog or f"python -m sb3_rirl.{entry}", *argv]
+    before = _folders(_log_folder(argv)) if entry == "train" else set()
     try:
         getattr(module, entry)()
+    except BaseException:
+        if entry == "train":  # a failed attempt leaves no run folders without content behind
+            for folder in sorted(_folders(_log_folder(argv)) - before, key=lambda p: -len(p.parts)):
+                if folder.is_dir() and _holds_nothing(folder):
+                    shutil.rmtree(folder)
+        raise
     finally:
         sys.argv = saved
 

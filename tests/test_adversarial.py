@@ -335,7 +335,11 @@ def test_demonstrations_from_a_path(tmp_path, demos):
             ValueError,
             "net_arch'\\] must be a list of positive",
         ),
-        ({"discriminator_kwargs": {"learning_rate": 0.0}}, ValueError, "learning_rate'\\] must be positive"),
+        (
+            {"discriminator_kwargs": {"learning_rate": 0.0}},
+            ValueError,
+            "learning_rate'\\] must be a positive finite number",
+        ),
         ({"discriminator_kwargs": {"learning_rate": "exp_3"}}, ValueError, "must look like 'lin_3e-4'"),
         ({"discriminator_kwargs": {"gradient_penalty": -1.0}}, ValueError, "gradient_penalty"),
         ({"discriminator_kwargs": {"label_smoothing": 0.5}}, ValueError, "label_smoothing"),

@@ -135,8 +135,8 @@ def test_racetrack_render_draws_every_frame(tmp_path):
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
-        ({"n_steps": 0}, "n_steps must be a positive integer, got 0"),
-        ({"batch_size": 1}, "batch_size must be > 1"),
+        ({"n_steps": 0}, "n_steps must be an integer >= 1, got 0"),
+        ({"batch_size": 1}, "batch_size must be an integer >= 2, got 1"),
         ({"discriminator_kwargs": {"n_updates": 2.5}}, r"'n_updates'\] must be an integer >= 0, got 2.5$"),
     ],
 )
@@ -176,3 +176,45 @@ def test_a_short_read_range_is_named_as_the_cause():
 
     with pytest.raises(ValueError, match=r"no tag within read_range \(0.05 m\).*increase read_range"):
         gym.make("RFIDStoreSmall-v0", read_range=0.05).reset(seed=0)
+
+
+def test_out_under_a_file_is_refused_before_the_episode_runs(tmp_path, capsys):
+    (tmp_path / "file").write_text("x")
+    out = str(tmp_path / "file" / "episode.gif")
+    assert cli.main(["render", "expert", "--env", "RFIDStoreSmall-v0", "--out", out]) == 2
+    assert "is a file, not a folder" in capsys.readouterr().err
+    assert cli.main(["evaluate", "expert", "--env", "RFIDStoreSmall-v0", "--out", out]) == 2
+
+
+def test_a_failed_train_leaves_no_empty_log_folders(tmp_path):
+    from sb3_rirl.train import run_zoo
+
+    logs = tmp_path / "logs"
+    with pytest.raises(BaseException):  # noqa: B017  (rl-zoo3 raises whatever the bad value causes)
+        run_zoo("train", ["--algo", "ppo", "--env", "CartPole-v1", "-f", str(logs), "-n", "64",
+                          "-params", "n_steps:'oops'"])  # fmt: skip
+    assert not logs.exists() or not any(p.is_dir() for p in logs.rglob("*"))
+
+
+def test_monitor_header_names_the_store_env(tmp_path):
+    import json
+
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from sb3_rirl.envs import make_store_vec_env
+
+    env = VecMonitor(make_store_vec_env("RFIDStoreSmall-v0", n_envs=2, seed=0), str(tmp_path / "m"))
+    env.close()
+    header = json.loads((tmp_path / "m.monitor.csv").read_text().splitlines()[0][1:])
+    assert header["env_id"] == "RFIDStoreSmall-v0"
+
+
+def test_demonstrations_from_another_env_id_warn(recwarn):
+    from sb3_rirl import demos
+    from sb3_rirl.envs import make_store_vec_env
+
+    small = demos.record("RFIDStoreSmall-v0", n_episodes=1, seed=0)
+    small.check_compatible(make_store_vec_env("RFIDStoreSmall-v0", n_envs=1))
+    assert not [w for w in recwarn if "are used on" in str(w.message)]
+    with pytest.warns(UserWarning, match="recorded on 'RFIDStoreSmall-v0' are used on 'RFIDStoreMedium-v0'"):
+        small.check_compatible(make_store_vec_env("RFIDStoreMedium-v0", n_envs=1))
