@@ -198,14 +198,21 @@ def report(out: Path, bins: list[dict[str, Any]], runs: list[dict[str, Any]], en
 
     fig, axes = plt.subplots(1, 2, figsize=(13, 4.5))
     for ax, key in zip(axes, ("accuracy", "mean_logit"), strict=True):
-        for label, context in groups:
+        for g, (label, context) in enumerate(groups):
+            color = plt.cm.tab10(g % 10)
             for source, style in (("expert", "-"), ("policy", "--")):
                 pts = defaultdict(list)
                 for b in bins:
                     if (b["label"], b["context"], b["source"]) == (label, context, source):
                         pts[b["bin_start"]].append(b[key])
                 xs = sorted(pts)
-                ax.plot(xs, [np.mean(pts[x]) for x in xs], style, label=f"{label}, {context}: {source}")
+                ax.plot(
+                    xs,
+                    [np.mean(pts[x]) for x in xs],
+                    style,
+                    color=color,
+                    label=f"{label}, {context}: {source}",
+                )
         ax.set_xlabel("step in episode (bin start)")
         ax.set_ylabel(key.replace("_", " "))
         ax.set_title(f"{env_id}: D's {key.replace('_', ' ')} on held-out episodes")

@@ -115,7 +115,8 @@ class DiscriminatorConfig:
     :param batch_size: windows (recurrent D) or transitions (MLP D) per class per gradient step;
         ``None``: 16 windows or 512 transitions
     :param gradient_penalty: weight of a WGAN-GP style penalty ``(|grad_x logit| - 1)^2`` on inputs
-        interpolated between expert and policy samples (0 disables it)
+        interpolated between expert and policy samples (0 disables it); ``None``: 10 for the recurrent D
+        (it keeps the recurrent D's reward informative: ``docs/results.md``), 0 for the MLP D
     :param label_smoothing: one-sided smoothing: expert targets are ``1 - label_smoothing``
     :param max_accuracy: stop this rollout's D updates once the batch accuracy reaches it (``None``: never)
     :param context: how the recurrent D scores the buffer. ``"window"`` (default): every step from a window
@@ -139,7 +140,7 @@ class DiscriminatorConfig:
     learning_rate: float | str | Schedule = 3e-4
     n_updates: int = 4
     batch_size: int | None = None
-    gradient_penalty: float = 0.0
+    gradient_penalty: float | None = None
     label_smoothing: float = 0.0
     max_accuracy: float | None = None
     context: str = "window"
@@ -245,7 +246,10 @@ def resolve_discriminator_kwargs(
     batch_size = cfg.batch_size if cfg.batch_size is not None else (16 if recurrent else 512)
     _positive_int("batch_size", batch_size)
     _learning_rate_schedule(cfg.learning_rate)
-    _number("discriminator_kwargs['gradient_penalty']", cfg.gradient_penalty, 0.0, float("inf"))
+    # the recurrent D separates a perfect learner from the expert by signatures that are not the task; the
+    # penalty keeps its reward informative (docs/results.md, "The discriminator's reward")
+    penalty = cfg.gradient_penalty if cfg.gradient_penalty is not None else (10.0 if recurrent else 0.0)
+    _number("discriminator_kwargs['gradient_penalty']", penalty, 0.0, float("inf"))
     _number("discriminator_kwargs['label_smoothing']", cfg.label_smoothing, 0.0, 0.5, high_open=True)
     if cfg.max_accuracy is not None:
         _number("discriminator_kwargs['max_accuracy']", cfg.max_accuracy, 0.5, 1.0)
@@ -267,6 +271,7 @@ def resolve_discriminator_kwargs(
             "batch_size": batch_size,
             "window_length": window_length,
             "context_stride": stride,
+            "gradient_penalty": float(penalty),
         }
     )
 

@@ -97,6 +97,18 @@ def test_rirl_with_mu_one_is_exactly_recurrent_ppo(demos):
     )
 
 
+def test_the_recurrent_d_is_regularised_by_default_and_the_mlp_d_is_not(demos):
+    rirl = RIRL(MlpLstmPolicy, cartpole_env(), demonstrations=demos, policy_kwargs=TINY_POLICY, **PPO_ARGS)
+    iadrl = IADRL(
+        "MlpPolicy", cartpole_env(), demonstrations=demos, policy_kwargs=TINY_MLP_POLICY, **PPO_ARGS
+    )
+    assert rirl._disc_config.gradient_penalty == 10.0 and iadrl._disc_config.gradient_penalty == 0.0
+    assert rirl._disc_config.context == "window" and rirl._disc_config.context_stride == N_STEPS // 4  # window 16
+    off = RIRL(MlpLstmPolicy, cartpole_env(), demonstrations=demos, policy_kwargs=TINY_POLICY,
+               discriminator_kwargs={"gradient_penalty": 0.0}, **PPO_ARGS)  # fmt: skip
+    assert off._disc_config.gradient_penalty == 0.0
+
+
 def test_mu_one_is_exactly_recurrent_ppo_under_reward_normalisation(demos):
     """With VecNormalize(norm_reward=True) the compound reward is normalised by RIRL's own copy of
     VecNormalize's scheme: at mu=1 that must reproduce VecNormalize's rewards bit for bit."""
