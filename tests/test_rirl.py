@@ -103,7 +103,9 @@ def test_the_recurrent_d_is_regularised_by_default_and_the_mlp_d_is_not(demos):
         "MlpPolicy", cartpole_env(), demonstrations=demos, policy_kwargs=TINY_MLP_POLICY, **PPO_ARGS
     )
     assert rirl._disc_config.gradient_penalty == 10.0 and iadrl._disc_config.gradient_penalty == 0.0
-    assert rirl._disc_config.context == "window" and rirl._disc_config.context_stride == N_STEPS // 4  # window 16
+    assert (
+        rirl._disc_config.context == "window" and rirl._disc_config.context_stride == N_STEPS // 4
+    )  # window 16
     off = RIRL(MlpLstmPolicy, cartpole_env(), demonstrations=demos, policy_kwargs=TINY_POLICY,
                discriminator_kwargs={"gradient_penalty": 0.0}, **PPO_ARGS)  # fmt: skip
     assert off._disc_config.gradient_penalty == 0.0
