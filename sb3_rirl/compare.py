@@ -618,6 +618,15 @@ def plot(out: str | os.PathLike) -> dict[str, Path]:
     training = _read_rows(out / "training.csv")
     test = _read_rows(out / "evaluation.csv")
     runs = _read_rows(out / "runs.csv")
+    for name, rows, needed in (
+        ("runs.csv", runs, ("algo", "train_seed", "timesteps", "wall_time_s")),
+        ("evaluation.csv", test, ("algo", "mode", "episode_return")),
+    ):
+        if not rows or any(k not in rows[0] for k in needed):
+            raise ValueError(
+                f"{out / name} has no rows with the columns {', '.join(needed)}: not the output of "
+                f"`rirl compare` (rerun it with --out {out})"
+            )
     algos = _algos_in(runs)
     title = _title(out)
     paths = {}

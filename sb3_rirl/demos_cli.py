@@ -55,14 +55,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.episodes < 1:
         parser.error(f"--episodes must be positive, got {args.episodes}")
     env_kwargs = args.env_kwargs or None
-    demos = record(
-        args.env,
-        n_episodes=args.episodes,
-        seed=args.seed,
-        noise=args.noise,
-        progress=args.progress,
-        env_kwargs=env_kwargs,
-    )
+    try:
+        demos = record(
+            args.env,
+            n_episodes=args.episodes,
+            seed=args.seed,
+            noise=args.noise,
+            progress=args.progress,
+            env_kwargs=env_kwargs,
+        )
+    except (ValueError, TypeError) as exc:  # bad env settings or expert options: one line, no traceback
+        parser.error(str(exc))
     summary = demos.summary()
     width = max(map(len, summary))
     for key, value in summary.items():

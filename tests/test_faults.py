@@ -62,3 +62,24 @@ def test_a_save_killed_half_way_keeps_the_previous_file(tmp_path, monkeypatch):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.zip"]  # no temporary file left
     monkeypatch.setattr("stable_baselines3.common.base_class.save_to_zip_file", real)
     RIRL.load(tmp_path / "m.zip")
+
+
+def test_demos_killed_while_recording_or_saving_never_leave_a_partial_file(tmp_path):
+    """SIGKILL `rirl demos` at several moments: the output is absent or a complete, loadable dataset."""
+    from sb3_rirl.demos import Demonstrations
+
+    for delay in (0.5, 2.0, 4.0):
+        out = tmp_path / f"d{delay}.npz"
+        proc = subprocess.Popen([sys.executable, "-m", "sb3_rirl.demos", "--env", "RFIDStoreSmall-v0", "--episodes",
+                                 "6", "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+        time.sleep(delay)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        if out.exists():
+            assert Demonstrations.load(out).n_episodes == 6
+    assert (
+        cli.main(
+            ["demos", "--env", "RFIDStoreSmall-v0", "--episodes", "1", "--out", str(tmp_path / "ok.npz")]
+        )
+        == 0
+    )

@@ -113,3 +113,36 @@ def test_fuzz_discriminator_kwargs(key, value):
 def test_missing_required_arguments_are_one_line_errors(command):
     code, err = _run([command])
     assert code == 2 and "Traceback" not in err and "error" in err
+
+
+@FUZZ
+@given(seed=COUNTS, fps=COUNTS, max_steps=COUNTS, env=st.sampled_from(["RFIDStoreSmall-v0", "Nope-v0"]))
+def test_fuzz_render_expert(tmp_path_factory, seed, fps, max_steps, env):
+    out = tmp_path_factory.mktemp("rd") / "sub" / "e.gif"
+    code, err = _run(["render", "expert", "--env", env, "--seed", str(seed), "--fps", str(fps),
+                      "--max-steps", str(max_steps), "--out", str(out)])  # fmt: skip
+    _one_line_error(code, err)
+    assert (code == 0) == out.is_file()
+
+
+@FUZZ
+@given(episodes=COUNTS, seed=COUNTS, noise=st.sampled_from(["0", "0.1", "-1", "nan", "x"]),
+       env=st.sampled_from(["RFIDStoreSmall-v0", "CartPole-v1", "Nope-v0"]))  # fmt: skip
+def test_fuzz_demos(tmp_path_factory, episodes, seed, noise, env):
+    out = tmp_path_factory.mktemp("dm") / "d.npz"
+    code, err = _run(["demos", "--env", env, "--episodes", str(episodes), "--seed", str(seed), "--noise", noise,
+                      "--out", str(out)])  # fmt: skip
+    _one_line_error(code, err)
+    assert (code == 0) == out.is_file()
+
+
+@FUZZ
+@given(name=st.sampled_from(["missing", "empty", "garbage"]))
+def test_fuzz_plot(tmp_path_factory, name):
+    folder = tmp_path_factory.mktemp("pl")
+    if name != "missing":
+        for csv_name in ("training.csv", "evaluation.csv", "runs.csv"):
+            (folder / csv_name).write_text("" if name == "empty" else "a,b\n1,\n")
+    code, err = _run(["plot", str(folder)])
+    assert code != 0
+    _one_line_error(code, err)
