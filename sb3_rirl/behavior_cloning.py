@@ -621,6 +621,7 @@ class BehaviorCloningMixin:
         self,
         policy: Any,
         env: Any,
+        *,
         bc_warm_start: bool | dict[str, Any] | None = None,
         bc_coef: float = 0.0,
         bc_anneal_steps: int | None = None,

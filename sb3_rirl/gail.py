@@ -32,12 +32,13 @@ class GAIL(AdversarialMixin, PPO):
         self,
         policy: Any,
         env: Any,
+        *args: Any,
         demonstrations: Demonstrations | str | os.PathLike[str] | None = None,
         **kwargs: Any,
     ) -> None:
         if "mu" in kwargs:
             raise TypeError("GAIL learns from the discriminator reward only (mu = 0); use IADRL to set mu")
-        super().__init__(policy, env, demonstrations=demonstrations, mu=0.0, **kwargs)
+        super().__init__(policy, env, *args, demonstrations=demonstrations, mu=0.0, **kwargs)
 
     def learn(
         self: SelfGAIL,

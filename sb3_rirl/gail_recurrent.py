@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import inspect
 import math
 import os
 import time
@@ -436,6 +437,7 @@ class AdversarialMixin(BehaviorCloningMixin):
         self,
         policy: Any,
         env: Any,
+        *args: Any,
         demonstrations: Demonstrations | str | os.PathLike[str] | None = None,
         mu: float = 0.1,
         reward_form: str = "log_d",
@@ -446,6 +448,7 @@ class AdversarialMixin(BehaviorCloningMixin):
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:
+        kwargs = self._positional_as_keywords(args, kwargs)
         if demonstrations is not None and not isinstance(demonstrations, (Demonstrations, str, os.PathLike)):
             raise TypeError(
                 "demonstrations must be a sb3_rirl.demos.Demonstrations, a path to a saved dataset, or None; "
@@ -477,6 +480,28 @@ class AdversarialMixin(BehaviorCloningMixin):
         super().__init__(policy, env, _init_setup_model=False, **kwargs)  # type: ignore[call-arg]
         if _init_setup_model:
             self._setup_model()
+
+    @classmethod
+    def _positional_as_keywords(cls, args: tuple[Any, ...], kwargs: dict[str, Any]) -> dict[str, Any]:
+        """The base algorithm's positional parameters after ``policy, env`` (``learning_rate, n_steps, ...``
+        in its own order), as keywords: a drop-in for the base class. Ours are keyword-only."""
+        if not args:
+            return kwargs
+        base = next(c for c in cls.__mro__ if c.__module__.startswith(("stable_baselines3", "sb3_contrib")))
+        names = [
+            p.name
+            for p in list(inspect.signature(base.__init__).parameters.values())[3:]
+            if p.kind is inspect.Parameter.POSITIONAL_OR_KEYWORD
+        ]
+        if len(args) > len(names):
+            raise TypeError(
+                f"{cls.__name__} takes at most {len(names) + 2} positional arguments ({base.__name__}'s: "
+                f"policy, env, {', '.join(names)}); got {len(args) + 2}"
+            )
+        both = [n for n in names[: len(args)] if n in kwargs]
+        if both:
+            raise TypeError(f"{cls.__name__} got multiple values for argument(s) {both}")
+        return {**dict(zip(names, args, strict=False)), **kwargs}
 
     # ------------------------------------------------------------------ set-up, validation, seeds
     def _check_adversarial_arguments(self) -> None:

@@ -330,3 +330,17 @@ def test_unsupported_spaces_fail_at_construction(demos):
 
     with pytest.raises(ValueError, match="the discriminator does not support Tuple observations"):
         IADRL("MlpPolicy", TupleObsEnv(), demonstrations=demos, n_steps=N_STEPS)
+
+
+@pytest.mark.parametrize(("cls", "base", "policy"), [(RIRL, RecurrentPPO, "MlpLstmPolicy"), (IADRL, PPO, "MlpPolicy"),
+                                                     (GAIL, PPO, "MlpPolicy")])  # fmt: skip
+def test_positional_arguments_are_the_base_algorithms(cls, base, policy, demos):
+    """A drop-in: ``RIRL(policy, env, learning_rate, n_steps, batch_size, ...)`` as ``RecurrentPPO(...)``."""
+    model = cls(policy, cartpole_env(), 1e-3, 16, 8, 3, demonstrations=demos)
+    assert (model.learning_rate, model.n_steps, model.batch_size, model.n_epochs) == (1e-3, 16, 8, 3)
+    stock = base(policy, cartpole_env(), 1e-3, 16, 8, 3)
+    assert (stock.learning_rate, stock.n_steps, stock.batch_size, stock.n_epochs) == (1e-3, 16, 8, 3)
+    with pytest.raises(TypeError, match="multiple values for argument"):
+        cls(policy, cartpole_env(), 1e-3, 16, n_steps=32)
+    with pytest.raises(TypeError, match="positional arguments"):
+        cls(policy, cartpole_env(), *range(40))
