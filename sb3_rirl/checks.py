@@ -41,9 +41,10 @@ class VecCheckFinite(VecCheckNan):
 
 def check_finite_parameters(model: BaseAlgorithm) -> None:
     """Raise ``ValueError`` naming the first non-finite parameter of ``model``'s policy (and discriminator)."""
-    modules = {"policy": model.policy}
-    if isinstance(getattr(model, "discriminator", None), th.nn.Module):
-        modules["discriminator"] = model.discriminator
+    modules: dict[str, th.nn.Module] = {"policy": model.policy}
+    discriminator = getattr(model, "discriminator", None)
+    if isinstance(discriminator, th.nn.Module):
+        modules["discriminator"] = discriminator
     for owner, module in modules.items():
         for name, param in module.named_parameters():
             if not th.isfinite(param).all():

@@ -334,8 +334,8 @@ def make_specs(
     seed_list = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
     if not seed_list:
         raise ValueError("no seeds")
-    for name, values in (("algorithm", list(algos)), ("seed", seed_list)):
-        repeated = sorted({str(v) for v in values if values.count(v) > 1})
+    for name, values in (("algorithm", [str(a) for a in algos]), ("seed", [str(s) for s in seed_list])):
+        repeated = sorted({v for v in values if values.count(v) > 1})
         if repeated:
             raise ValueError(f"{name}(s) {', '.join(repeated)} given more than once: each would count twice")
     for name, value in (
@@ -485,7 +485,10 @@ def collect(out: str | os.PathLike, specs: Sequence[RunSpec]) -> None:
     out = Path(out)
     first = specs[0]
     expert = expert_reference(out, first.env_id, first.eval_episodes, first.eval_seed, first.env_kwargs)
-    training, test, runs, curves = [], [], [], []
+    training: list[dict[str, Any]] = []
+    test: list[dict[str, Any]] = []
+    runs: list[dict[str, Any]] = []
+    curves: list[dict[str, Any]] = []
     fields = [k for k in evaluation.EpisodeMetrics.__dataclass_fields__ if k != "info"]
     for spec in specs:
         folder = run_dir(out, spec)

@@ -490,7 +490,7 @@ class AdversarialMixin(BehaviorCloningMixin):
         base = next(c for c in cls.__mro__ if c.__module__.startswith(("stable_baselines3", "sb3_contrib")))
         names = [
             p.name
-            for p in list(inspect.signature(base.__init__).parameters.values())[3:]
+            for p in list(inspect.signature(base).parameters.values())[2:]
             if p.kind is inspect.Parameter.POSITIONAL_OR_KEYWORD
         ]
         if len(args) > len(names):
@@ -825,7 +825,7 @@ class AdversarialMixin(BehaviorCloningMixin):
         if with_penalty:
             penalty = self._gradient_penalty(expert, policy, em * pm)
             stats["grad_penalty"] = penalty.item()
-            loss = loss + cfg.gradient_penalty * penalty
+            loss = loss + float(cfg.gradient_penalty or 0.0) * penalty
         return loss, stats
 
     def train_discriminator(self, buffer: RolloutBuffer) -> dict[str, float]:
@@ -836,7 +836,7 @@ class AdversarialMixin(BehaviorCloningMixin):
         update_learning_rate(disc.optimizer, learning_rate)
         length = int(cfg.window_length) if disc.is_recurrent else 1  # type: ignore[arg-type]
         n = int(cfg.batch_size)  # type: ignore[arg-type]
-        use_penalty = cfg.gradient_penalty > 0 and cfg.n_updates > 0
+        use_penalty = float(cfg.gradient_penalty or 0.0) > 0 and cfg.n_updates > 0
         history: list[dict[str, float]] = []
         n_steps_taken = 0
         disc.train()
@@ -903,9 +903,8 @@ class AdversarialMixin(BehaviorCloningMixin):
         if carry:
             kept = all_features.shape[1] - n_history
             self._disc_context = (all_features[:, kept:], all_starts[:, kept:])
-        return self.discriminator.bounded_logits(  # type: ignore[attr-defined]
-            all_features, all_starts, n_history, context, stride
-        )
+        assert isinstance(self.discriminator, RecurrentDiscriminator), "window context needs the recurrent D"
+        return self.discriminator.bounded_logits(all_features, all_starts, n_history, context, stride)
 
     def discriminator_logits(
         self,
