@@ -34,7 +34,16 @@ def _delegate(command: str, argv: list[str]) -> int:
         return int(result or 0)
     from sb3_rirl.train import run_zoo
 
-    run_zoo(command, argv, prog=f"rirl {command}")
+    try:
+        run_zoo(command, argv, prog=f"rirl {command}")
+    except (ValueError, TypeError, KeyError, AssertionError, FileNotFoundError) as err:
+        if os.environ.get("RIRL_TRACEBACK"):  # the full traceback, for debugging
+            raise
+        print(
+            f"rirl {command}: error: {type(err).__name__}: {err} (RIRL_TRACEBACK=1 shows where)",
+            file=sys.stderr,
+        )
+        return 2
     return 0
 
 

@@ -41,10 +41,12 @@ def check_budget(argv: Sequence[str]) -> None:
     parser.add_argument("-n", "--n-timesteps", type=int, default=None)
     known, _ = parser.parse_known_args(list(argv))
     if known.n_timesteps is not None and known.n_timesteps <= 0:
-        raise SystemExit(
+        print(
             f"rirl train: error: -n/--n-timesteps must be positive, got {known.n_timesteps} "
-            "(omit it to train the YAML's n_timesteps)"
+            "(omit it to train the YAML's n_timesteps)",
+            file=sys.stderr,
         )
+        raise SystemExit(2)
 
 
 def _log_folder(argv: Sequence[str]) -> Path:

@@ -57,9 +57,11 @@ def test_evaluate_refuses_non_positive_counts(capsys, flag, value):
 
 
 @pytest.mark.parametrize("argv", [["-n", "0"], ["--n-timesteps", "-1"], ["--algo", "ppo", "-n=-3"]])
-def test_train_refuses_a_non_positive_budget(argv):
-    with pytest.raises(SystemExit, match="must be positive.*omit it to train the YAML's n_timesteps"):
+def test_train_refuses_a_non_positive_budget(argv, capsys):
+    with pytest.raises(SystemExit) as exc:
         check_budget(argv)
+    assert exc.value.code == 2
+    assert "omit it to train the YAML's n_timesteps" in capsys.readouterr().err
 
 
 def test_train_budget_check_leaves_other_flags_alone():

@@ -146,3 +146,16 @@ def test_fuzz_plot(tmp_path_factory, name):
     code, err = _run(["plot", str(folder)])
     assert code != 0
     _one_line_error(code, err)
+
+
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(n=COUNTS, key=st.sampled_from(["n_steps", "batch_size", "learning_rate", "mu", "gamma", "nope"]),
+       value=st.sampled_from(["0", "-1", "'x'", "1e3", "None", "0.5"]), algo=st.sampled_from(["ppo", "ppo_lstm", "sac9"]))  # fmt: skip
+def test_fuzz_train(tmp_path_factory, n, key, value, algo):
+    logs = tmp_path_factory.mktemp("tr") / "logs"
+    argv = ["train", "--algo", algo, "--env", "CartPole-v1", "-f", str(logs), "-n", str(n), "--seed", "0",
+            "-params", f"{key}:{value}", "n_envs:1"]  # fmt: skip
+    if str(n).lstrip("-").isdigit() and int(n) > 0:
+        argv[argv.index("-n") + 1] = "64"  # keep a valid budget short
+    code, err = _run(argv)
+    _one_line_error(code, err)
