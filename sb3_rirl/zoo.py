@@ -38,7 +38,9 @@ def _adversarial_keys() -> tuple[str, ...]:
         for cls in AdversarialMixin.__mro__
         if "__init__" in vars(cls) and cls is not object
         for p in inspect.signature(vars(cls)["__init__"]).parameters.values()
-        if p.kind is p.POSITIONAL_OR_KEYWORD and p.name not in ("self", "policy", "env") and p.name[0] != "_"
+        if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)
+        and p.name not in ("self", "policy", "env")
+        and p.name[0] != "_"
     )
 
 

@@ -16,7 +16,7 @@ import sb3_rirl  # noqa: F401  (registers the store ids)
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 FENCE = re.compile(r"^```python\n(.*?)^```", re.S | re.M)
-INLINE_MAKE = re.compile(r'`(gym\.make\("[^"`]+"[^`]*\))`')  # literal ids only (not `gym.make(spec)`)
+INLINE_MAKE = re.compile(r'`(gym\.make\("[A-Za-z][^"`]*"[^`]*\))`')  # literal ids only (not `gym.make(spec)`)
 #: command-line arguments for the snippets that are scripts (they read sys.argv): variant, seed, steps
 SCRIPT_ARGV = ["snippet", "default", "0", "256"]
 

@@ -33,7 +33,10 @@ def test_rirl_improves_tags_read_on_the_small_store():
         "MlpLstmPolicy", env, n_demo_episodes=8, mu=0.5, reward_form="logit", normalize_imitation_reward=True,
         n_steps=64, batch_size=256, n_epochs=4, learning_rate=1e-3,
         policy_kwargs={"lstm_hidden_size": 32, "net_arch": [64]},
-        discriminator_kwargs={"lstm_hidden_size": 32, "net_arch": [32], "window_length": 16, "batch_size": 16},
+        # no gradient penalty: it slows the first 20k steps of this tiny config (tags read 0.28 -> 0.33 with
+        # it, -> 0.73 without; docs/results.md); the test is that the loop learns at all
+        discriminator_kwargs={"lstm_hidden_size": 32, "net_arch": [32], "window_length": 16, "batch_size": 16,
+                              "gradient_penalty": 0.0},
         seed=2,
     )  # fmt: skip
     before = tags_read_fraction(model)
