@@ -87,36 +87,42 @@ def _add_mode(parser: argparse.ArgumentParser, default: str) -> None:
     parser.set_defaults(mode=default)
 
 
-class EnvKwargsAction(argparse.Action):
-    """``--env-kwargs``: rl-zoo3's ``k:v`` pairs (values evaluated as rl-zoo3 does) or one JSON object."""
+def _env_kwargs_action() -> type[argparse.Action]:
+    from rl_zoo3.utils import StoreDict
 
-    def __call__(self, parser: Any, namespace: Any, values: Any, option_string: str | None = None) -> None:
-        values = [values] if isinstance(values, str) else list(values)
-        if len(values) == 1 and values[0].lstrip().startswith("{"):
-            try:
-                parsed = json.loads(values[0])
-            except json.JSONDecodeError as exc:
-                parser.error(f"{option_string}: not a valid JSON object: {exc}")
-            if not isinstance(parsed, dict):
-                parser.error(f"{option_string}: expected a JSON object")
-        else:
-            parsed = {}
-            for item in values:
-                key, sep, text = item.partition(":")
-                if not sep or not key:
-                    parser.error(f"{option_string}: expected key:value pairs or a JSON object, got {item!r}")
+    class EnvKwargsAction(StoreDict):
+        """``--env-kwargs``: rl-zoo3's ``k:v`` pairs (its ``StoreDict``) or one JSON object; bad values are a
+        one-line argparse error."""
+
+        def __call__(
+            self, parser: Any, namespace: Any, values: Any, option_string: str | None = None
+        ) -> None:
+            values = [values] if isinstance(values, str) else list(values)
+            if len(values) == 1 and values[0].lstrip().startswith("{"):
                 try:
-                    parsed[key] = eval(text)  # rl-zoo3's StoreDict semantics: k:10 is an int, k:"a" a string
-                except Exception as exc:  # noqa: BLE001
-                    parser.error(f"{option_string}: cannot read the value of {key!r} ({text!r}): {exc}")
-        setattr(namespace, self.dest, parsed)
+                    parsed = json.loads(values[0])
+                except json.JSONDecodeError as exc:
+                    parser.error(f"{option_string}: not a valid JSON object: {exc}")
+                if not isinstance(parsed, dict):
+                    parser.error(f"{option_string}: expected a JSON object")
+                setattr(namespace, self.dest, parsed)
+                return
+            bad = [item for item in values if ":" not in item or item.startswith(":")]
+            if bad:
+                parser.error(f"{option_string}: expected key:value pairs or a JSON object, got {bad[0]!r}")
+            try:
+                super().__call__(parser, namespace, values, option_string)
+            except Exception as exc:  # noqa: BLE001  (StoreDict evaluates the values)
+                parser.error(f"{option_string}: cannot read {' '.join(values)!r}: {exc}")
+
+    return EnvKwargsAction
 
 
 def add_env_kwargs(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--env-kwargs",
         nargs="+",
-        action=EnvKwargsAction,
+        action=_env_kwargs_action(),
         default=None,
         help="env constructor overrides: k:v pairs (rl-zoo3 style) or one JSON object",
     )
@@ -221,7 +227,7 @@ def _load(model: str, env_id: str, algo: str | None):
 def _evaluate(args: argparse.Namespace) -> int:
     from sb3_rirl import evaluation
 
-    _check_out_folder(None if args.out is None else os.path.join(args.out, "summary.json"))
+    check_out_folder(None if args.out is None else os.path.join(args.out, "summary.json"))
     model, normalize = _load(args.model, args.env, args.algo)
     episodes, summaries = evaluation.evaluate(
         model,
@@ -252,7 +258,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _check_out_folder(path: str | None) -> None:
+def check_out_folder(path: str | None) -> None:
     """Refuse an output path under a file before any work is done."""
     if path is None:
         return
@@ -268,7 +274,7 @@ def _render(args: argparse.Namespace) -> int:
 
     if os.environ.get("SDL_VIDEODRIVER") == "dummy":  # highway-env's viewer draws nothing under it
         os.environ["SDL_VIDEODRIVER"] = "offscreen"
-    _check_out_folder(args.out)
+    check_out_folder(args.out)
 
     model, normalize = _load(args.model, args.env, args.algo)
     frames, metrics = evaluation.record_frames(

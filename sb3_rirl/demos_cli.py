@@ -11,7 +11,7 @@ import gymnasium as gym
 
 import sb3_rirl  # noqa: F401  (registers the store environments)
 from sb3_rirl import zoo
-from sb3_rirl.cli import POSITIVE, SEED, add_env_kwargs
+from sb3_rirl.cli import POSITIVE, SEED, add_env_kwargs, check_out_folder
 from sb3_rirl.demos import record
 from sb3_rirl.experts import get_expert, registered_experts
 
@@ -42,8 +42,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.out and os.path.exists(args.out) and not args.force:
         parser.error(f"--out {args.out} exists; pass --force to overwrite it")
-    if args.out and os.path.isfile(os.path.dirname(os.path.abspath(args.out))):
-        parser.error(f"--out {args.out}: its folder is a file")
+    try:
+        check_out_folder(args.out)
+    except ValueError as exc:
+        parser.error(str(exc))
     if args.env not in gym.registry:
         parser.error(
             f"unknown env id {args.env!r}; ids with a registered expert: {', '.join(registered_experts()) or 'none'}"

@@ -322,15 +322,16 @@ class EnvRewardRecorder(BaseCallback):
         self.rewards = np.zeros((0, 0), dtype=np.float32)
         self.raw_rewards: np.ndarray | None = None
         self.n_recorded = 0
-
-    def _reward_normalizer(self) -> VecNormalize | None:
-        vec_normalize = self.model.get_vec_normalize_env()
-        return vec_normalize if vec_normalize is not None and vec_normalize.norm_reward else None
+        self._vec_normalize: VecNormalize | None = None  # the one normalising rewards, looked up per rollout
 
     def _on_rollout_start(self) -> None:
         buffer = self.model.rollout_buffer  # type: ignore[attr-defined]
         self.rewards = np.zeros((buffer.buffer_size, buffer.n_envs), dtype=np.float32)
-        self.raw_rewards = None if self._reward_normalizer() is None else np.zeros_like(self.rewards)
+        vec_normalize = self.model.get_vec_normalize_env()
+        self._vec_normalize = (
+            vec_normalize if vec_normalize is not None and vec_normalize.norm_reward else None
+        )
+        self.raw_rewards = None if self._vec_normalize is None else np.zeros_like(self.rewards)
         self.n_recorded = 0
 
     def _on_step(self) -> bool:
@@ -344,9 +345,8 @@ class EnvRewardRecorder(BaseCallback):
             )
         if self.n_recorded < self.rewards.shape[0]:
             self.rewards[self.n_recorded] = self.locals["rewards"]
-            vec_normalize = self._reward_normalizer()
-            if self.raw_rewards is not None and vec_normalize is not None:
-                self.raw_rewards[self.n_recorded] = vec_normalize.get_original_reward()
+            if self.raw_rewards is not None and self._vec_normalize is not None:
+                self.raw_rewards[self.n_recorded] = self._vec_normalize.get_original_reward()
         self.n_recorded += 1
         return True
 
@@ -549,7 +549,7 @@ class AdversarialMixin(BehaviorCloningMixin):
         )
         self._disc_state = self.discriminator.initial_state(self.n_envs, self.device)
         self._disc_context: tuple[th.Tensor, th.Tensor] | None = None
-        if getattr(self, "_compound_normalizer", None) is None:
+        if self._compound_normalizer is None:  # set in __init__; restored from the file by load
             self._compound_normalizer = CompoundRewardNormalizer(self.n_envs)
         if self._disc_rng is None:
             self._disc_rng = np.random.default_rng(self._derived_seed(2))

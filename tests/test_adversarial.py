@@ -277,7 +277,11 @@ def test_expert_observations_normalised_with_the_vecnormalize_stats(demos):
 
 
 # ---------------------------------------------------------------------------------------- demonstrations
-def test_missing_demonstrations_fail_at_learn_with_instructions():
+def test_missing_demonstrations_fail_at_learn_with_instructions(monkeypatch):
+    from sb3_rirl import experts
+
+    # other tests (zoo, `rirl demos`) register the twin-env expert of CartPoleNoVel-v1 in this process
+    monkeypatch.delitem(experts._REGISTRY, "CartPoleNoVel-v1", raising=False)
     model = tiny_rirl(cartpole_env(), None)
     with pytest.raises(ValueError, match=r"needs expert demonstrations.*demonstrations="):
         model.learn(N_STEPS)
