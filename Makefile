@@ -31,6 +31,7 @@ test: $(STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check sb3_rirl tests benchmarks examples
 	$(VENV)/bin/ruff format --check sb3_rirl tests benchmarks examples
+	$(PY) -m mypy sb3_rirl
 
 clean:
 	rm -rf $(VENV)

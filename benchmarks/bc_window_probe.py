@@ -16,9 +16,9 @@ import time
 import numpy as np
 import torch
 
-import sb3_rirl.behavior_cloning as bcm
+import sb3_rirl.cloning as bcm
 from sb3_rirl.envs import make_store_vec_env
-from sb3_rirl.evaluation import evaluate
+from sb3_rirl.experiments.evaluation import evaluate
 from sb3_rirl.rirl import RIRL
 
 BASE = dict(

@@ -32,8 +32,8 @@ from typing import Any
 import numpy as np
 import torch as th
 
-from sb3_rirl import evaluation, zoo
 from sb3_rirl.demos import Demonstrations, record
+from sb3_rirl.experiments import evaluation, zoo
 from sb3_rirl.gail_recurrent import CONTEXTS, imitation_reward
 
 EXPERT_SEED = 70_000  # held-out: demonstrations are recorded from seeds derived from the model's seed
@@ -148,7 +148,7 @@ def _mean_ci(values: list[float]) -> str:
         return "n/a"
     if arr.size == 1:
         return f"{arr[0]:.2f}"
-    from sb3_rirl.compare import t_quantile_975
+    from sb3_rirl.experiments.compare import t_quantile_975
 
     half = t_quantile_975(arr.size - 1) * arr.std(ddof=1) / np.sqrt(arr.size)
     return f"{arr.mean():.2f} ± {half:.2f}"

@@ -36,10 +36,10 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env
 
 import sb3_rirl
-import sb3_rirl.zoo
+import sb3_rirl.experiments.zoo
 from sb3_rirl.demos import Demonstrations, record
 from sb3_rirl.envs import make_store_vec_env
-from sb3_rirl.evaluation import evaluate, write_results
+from sb3_rirl.experiments.evaluation import evaluate, write_results
 
 PPO_KEYS = (
     "n_steps",
@@ -55,8 +55,8 @@ PPO_KEYS = (
 
 def packaged_settings(env_id: str) -> dict[str, Any]:
     """The packaged ``gail.yml`` entry of ``env_id``."""
-    path = sb3_rirl.zoo.hyperparams_path("gail")
-    entries = sb3_rirl.zoo.read_hyperparams_file(path)
+    path = sb3_rirl.experiments.zoo.hyperparams_path("gail")
+    entries = sb3_rirl.experiments.zoo.read_hyperparams_file(path)
     if env_id not in entries:
         raise ValueError(f"{env_id} has no entry in {path}; known: {sorted(entries)}")
     return dict(entries[env_id])
@@ -144,7 +144,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", required=True)
     args = parser.parse_args(argv)
     th.set_num_threads(1)
-    sb3_rirl.zoo.register_envs()
+    sb3_rirl.experiments.zoo.register_envs()
     if not os.path.exists(args.demos):
         record(args.env, n_episodes=args.demo_episodes, seed=0).save(args.demos)
         print(f"recorded {args.demo_episodes} expert episodes on {args.env} -> {args.demos}")

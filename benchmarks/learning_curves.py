@@ -20,21 +20,21 @@ from typing import Any
 
 import numpy as np
 
-from sb3_rirl import compare, evaluation
+from sb3_rirl.experiments import evaluation, report
 
 
 def read_curves(folder: Path, algo: str | None) -> list[dict[str, Any]]:
     """The curve rows of ``folder`` (merged file, else the runs' own), optionally of one algorithm."""
     merged = folder / "curves.csv"
     if merged.is_file():
-        rows = compare._read_rows(merged)
+        rows = report.read_rows(merged)
     else:
         rows = []
         for path in sorted(folder.glob("runs/*/seed_*/curve.csv")):
             if not (path.parent / "done.json").is_file():
                 continue  # an unfinished run would bias the last points
             run_algo, seed = path.parent.parent.name, int(path.parent.name.split("_")[1])
-            rows += [{"algo": run_algo, "train_seed": seed, **r} for r in compare._read_rows(path)]
+            rows += [{"algo": run_algo, "train_seed": seed, **r} for r in report.read_rows(path)]
     return [r for r in rows if algo is None or r["algo"] == algo]
 
 
@@ -47,7 +47,7 @@ def steps_to(values: np.ndarray, steps: np.ndarray, threshold: float) -> float:
 def _ci(values: np.ndarray) -> str:
     if values.size < 2:
         return f"{values.mean():.1f}"
-    half = compare.t_quantile_975(values.size - 1) * values.std(ddof=1) / math.sqrt(values.size)
+    half = report.t_quantile_975(values.size - 1) * values.std(ddof=1) / math.sqrt(values.size)
     return f"{values.mean():.1f} ± {half:.1f}"
 
 
@@ -72,7 +72,7 @@ def main() -> None:
         if not found:
             raise SystemExit(f"no curves for {item}")
         rows += [{**r, "algo": label} for r in found]
-    summary = compare.curve_summary(rows)
+    summary = report.curve_summary(rows)
     labels = [item.partition("=")[0] for item in args.runs]
 
     import matplotlib
@@ -80,7 +80,7 @@ def main() -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    compare.curve_figure(plt, rows, out / "curves.png", args.title)
+    report.curve_figure(plt, rows, out / "curves.png", args.title)
     with open(out / "curves.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=["algo", "train_seed", *evaluation.CURVE_FIELDS])
         writer.writeheader()

@@ -17,7 +17,7 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 
-import sb3_rirl.zoo as zoo
+import sb3_rirl.experiments.zoo as zoo
 
 
 def episode_record(model: object, env: gym.Env, seed: int, deterministic: bool) -> dict[str, float]:

@@ -4,7 +4,7 @@ Every algorithm gets the same env, rollout size, minibatch size, epochs and pape
 (LSTM 128 for the recurrent ones, three 512-unit layers for actor and critic), runs ``--warmup`` rollouts
 untimed (demonstration recording, allocation) and then ``--rollouts`` timed ones. It prints fps, the ratio
 to stock RecurrentPPO, where the time went, and a forward+backward micro-benchmark of the LSTM sequence
-path (sb3-contrib's loop vs :func:`sb3_rirl.recurrent.process_sequence`) on training-like minibatches.
+path (sb3-contrib's loop vs :func:`sb3_rirl.networks.recurrent.process_sequence`) on training-like minibatches.
 
     python benchmarks/train_speed.py                               # RFIDStoreSmall-v0, 8 envs, n_steps 256
     python benchmarks/train_speed.py --env CartPoleNoVel-v1 --rollouts 1 --algos recurrent_ppo recurrent_ppo_fast
@@ -43,8 +43,8 @@ from stable_baselines3.common.vec_env import VecEnv
 from torch import nn
 
 from sb3_rirl.experts import get_expert
-from sb3_rirl.policies import PAPER_POLICY_KWARGS, MlpLstmPolicy, MultiInputLstmPolicy
-from sb3_rirl.recurrent import (
+from sb3_rirl.networks.policies import PAPER_POLICY_KWARGS, MlpLstmPolicy, MultiInputLstmPolicy
+from sb3_rirl.networks.recurrent import (
     MaskedRecurrentDictRolloutBuffer,
     MaskedRecurrentRolloutBuffer,
     process_sequence,
@@ -285,7 +285,7 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument(
         "--mask-rirl",
         action="store_true",
-        help="apply sb3_rirl.recurrent.use_padding_mask to the RIRL models",
+        help="apply sb3_rirl.networks.recurrent.use_padding_mask to the RIRL models",
     )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1, help="torch threads")

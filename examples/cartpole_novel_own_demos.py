@@ -24,7 +24,9 @@ import torch
 from rl_zoo3.wrappers import MaskVelocityWrapper
 from stable_baselines3.common.env_util import make_vec_env
 
-from sb3_rirl import demos, evaluation, zoo
+from sb3_rirl import demos
+from sb3_rirl.experiments import evaluation, zoo
+from sb3_rirl.experts import twin
 from sb3_rirl.rirl import RIRL
 
 
@@ -45,7 +47,7 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
 
     # 1. the expert, on the fully observed twin
-    expert_path = zoo.train_twin_expert(
+    expert_path = twin.train_twin_expert(
         "CartPole-v1", seed=args.seed, n_timesteps=args.expert_timesteps, path=out / "expert.zip"
     )
     from stable_baselines3 import PPO
@@ -104,10 +106,10 @@ def main() -> None:
                 deterministic=mode == "deterministic",
             )
             print(f"{name} {mode}: mean return {np.mean([e.episode_return for e in run]):.1f}")
-    twin = evaluation.evaluate_model(
+    twin_episodes = evaluation.evaluate_model(
         expert, "CartPole-v1", args.eval_episodes, seed=10_000, deterministic=True
     )
-    print(f"expert on CartPole-v1: mean return {np.mean([e.episode_return for e in twin]):.1f}")
+    print(f"expert on CartPole-v1: mean return {np.mean([e.episode_return for e in twin_episodes]):.1f}")
 
 
 if __name__ == "__main__":

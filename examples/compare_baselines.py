@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import argparse
 
-from sb3_rirl import compare
+from sb3_rirl.experiments import compare, report
 
 # Shrinks every run for a smoke test (the same overrides for every algorithm).
 TINY = {
@@ -54,7 +54,7 @@ def main() -> None:
         params=params,
         eval_episodes=args.eval_episodes,
     )
-    print(paths[compare.TABLE].read_text())
+    print(paths[report.TABLE].read_text())
     for name, path in paths.items():
         print(f"{name}: {path}")
 

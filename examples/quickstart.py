@@ -15,10 +15,10 @@ from pathlib import Path
 
 import torch
 
-from sb3_rirl import evaluation
 from sb3_rirl.envs import make_store_vec_env
+from sb3_rirl.experiments import evaluation
+from sb3_rirl.experiments.zoo import load_hyperparams, translate_adversarial
 from sb3_rirl.rirl import RIRL
-from sb3_rirl.zoo import load_hyperparams, translate_adversarial
 
 ENV_ID = "RFIDStoreSmall-v0"
 

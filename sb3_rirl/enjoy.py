@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from sb3_rirl.train import run_zoo
+from sb3_rirl.experiments.zoo import run_zoo
 
 
 def main(argv: Sequence[str] | None = None) -> None:

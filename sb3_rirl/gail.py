@@ -8,17 +8,17 @@ from typing import Any, ClassVar, TypeVar
 from stable_baselines3 import PPO
 from stable_baselines3.common.type_aliases import MaybeCallback
 
+from sb3_rirl.cloning import ImitationMixin
 from sb3_rirl.demos import Demonstrations
-from sb3_rirl.discriminator import MlpDiscriminator
-from sb3_rirl.gail_recurrent import AdversarialMixin
 from sb3_rirl.iadrl import MLP_PAPER_POLICY_KWARGS
+from sb3_rirl.networks.discriminator import MlpDiscriminator
 
 __all__ = ["GAIL"]
 
 SelfGAIL = TypeVar("SelfGAIL", bound="GAIL")
 
 
-class GAIL(AdversarialMixin, PPO):
+class GAIL(ImitationMixin, PPO):
     """Generative Adversarial Imitation Learning (Ho & Ermon 2016) on SB3's PPO, with an MLP discriminator.
 
     The env reward is ignored for learning (``mu = 0``; ``rollout/ep_rew_mean`` still reports it). Takes the

@@ -39,7 +39,7 @@ import os
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, ClassVar, cast
 
 import gymnasium as gym
 import numpy as np
@@ -47,6 +47,7 @@ import torch as th
 from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
 from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback
+from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.type_aliases import MaybeCallback, Schedule
 from stable_baselines3.common.utils import (
@@ -55,15 +56,17 @@ from stable_baselines3.common.utils import (
     obs_as_tensor,
     update_learning_rate,
 )
-from stable_baselines3.common.vec_env import VecEnv, VecNormalize
+from stable_baselines3.common.vec_env import VecEnv, VecNormalize, VecTransposeImage, unwrap_vec_wrapper
 from torch import nn
 from torch.nn import functional as F
 
 from sb3_rirl import experts
-from sb3_rirl.behavior_cloning import BehaviorCloningMixin
-from sb3_rirl.demos import Demonstrations, record
-from sb3_rirl.discriminator import Discriminator, RecurrentDiscriminator, check_discriminator_spaces
-from sb3_rirl.seeding import global_rng_preserved
+from sb3_rirl.common.host import HostAlgorithm
+from sb3_rirl.common.seeding import derive_seed, global_rng_preserved
+from sb3_rirl.common.utils import Observations, map_obs, masked_mean, number_in, positive_int
+from sb3_rirl.demos import Demonstrations, describe_space, record
+from sb3_rirl.demos.windows import sample_windows
+from sb3_rirl.networks.discriminator import Discriminator, RecurrentDiscriminator, check_discriminator_spaces
 
 __all__ = [
     "REWARD_FORMS",
@@ -76,8 +79,6 @@ __all__ = [
     "relabel_rewards",
     "resolve_discriminator_kwargs",
 ]
-
-Observations = np.ndarray | dict[str, np.ndarray]
 
 
 def _log_d(logits: np.ndarray) -> np.ndarray:
@@ -154,25 +155,6 @@ _RECURRENT_ONLY = ("lstm_hidden_size", "n_lstm_layers", "window_length", "contex
 CONTEXTS = ("window", "carried")
 
 
-def _positive_int(name: str, value: Any, minimum: int = 1) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        kind = "a positive integer" if minimum == 1 else f"an integer >= {minimum}"
-        raise ValueError(f"discriminator_kwargs[{name!r}] must be {kind}, got {value!r}")
-    return int(value)
-
-
-def _number(name: str, value: Any, low: float, high: float, *, high_open: bool = False) -> float:
-    ok = isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool)
-    if ok:
-        ok = math.isfinite(float(value)) and (
-            low <= float(value) < high if high_open else low <= float(value) <= high
-        )
-    if not ok:
-        bracket = ")" if high_open else "]"
-        raise ValueError(f"{name} must be a number in [{low}, {high}{bracket}, got {value!r}")
-    return float(value)
-
-
 def _learning_rate_schedule(value: float | str | Schedule) -> Schedule:
     """A float, a callable of the progress remaining, or rl-zoo3's ``"lin_<x>"`` string."""
     if isinstance(value, str):
@@ -234,37 +216,37 @@ def resolve_discriminator_kwargs(
         raise ValueError(
             f"discriminator_kwargs['activation_fn'] must be an nn.Module class, got {cfg.activation_fn!r}"
         )
-    _positive_int("lstm_hidden_size", cfg.lstm_hidden_size)
-    _positive_int("n_lstm_layers", cfg.n_lstm_layers)
+    positive_int("discriminator_kwargs['lstm_hidden_size']", cfg.lstm_hidden_size)
+    positive_int("discriminator_kwargs['n_lstm_layers']", cfg.n_lstm_layers)
     window_length = cfg.window_length if cfg.window_length is not None else min(32, int(n_steps))
-    _positive_int("window_length", window_length)
+    positive_int("discriminator_kwargs['window_length']", window_length)
     if recurrent and window_length > n_steps:
         raise ValueError(
             f"discriminator_kwargs['window_length'] ({window_length}) must be <= n_steps ({n_steps}): "
             "policy windows are cut from one rollout"
         )
-    _positive_int("n_updates", cfg.n_updates, minimum=0)
+    positive_int("discriminator_kwargs['n_updates']", cfg.n_updates, minimum=0)
     batch_size = cfg.batch_size if cfg.batch_size is not None else (16 if recurrent else 512)
-    _positive_int("batch_size", batch_size)
+    positive_int("discriminator_kwargs['batch_size']", batch_size)
     _learning_rate_schedule(cfg.learning_rate)
     # the recurrent D separates a perfect learner from the expert by signatures that are not the task; the
     # penalty keeps its reward informative (docs/results.md, "The discriminator's reward")
     penalty = cfg.gradient_penalty if cfg.gradient_penalty is not None else (10.0 if recurrent else 0.0)
-    _number("discriminator_kwargs['gradient_penalty']", penalty, 0.0, float("inf"))
-    _number("discriminator_kwargs['label_smoothing']", cfg.label_smoothing, 0.0, 0.5, high_open=True)
+    number_in("discriminator_kwargs['gradient_penalty']", penalty, 0.0, float("inf"))
+    number_in("discriminator_kwargs['label_smoothing']", cfg.label_smoothing, 0.0, 0.5, high_open=True)
     if cfg.max_accuracy is not None:
-        _number("discriminator_kwargs['max_accuracy']", cfg.max_accuracy, 0.5, 1.0)
+        number_in("discriminator_kwargs['max_accuracy']", cfg.max_accuracy, 0.5, 1.0)
     if cfg.context not in CONTEXTS:
         raise ValueError(
             f"discriminator_kwargs['context'] must be one of {list(CONTEXTS)}, got {cfg.context!r}"
         )
     stride = cfg.context_stride if cfg.context_stride is not None else max(1, window_length // 4)
-    _positive_int("context_stride", stride)
+    positive_int("discriminator_kwargs['context_stride']", stride)
     if stride > window_length:
         raise ValueError(
             f"discriminator_kwargs['context_stride'] ({stride}) must be <= window_length ({window_length})"
         )
-    _number("discriminator_kwargs['input_noise']", cfg.input_noise, 0.0, float("inf"))
+    number_in("discriminator_kwargs['input_noise']", cfg.input_noise, 0.0, float("inf"))
     return DiscriminatorConfig(
         **{
             **{f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg)},
@@ -325,7 +307,8 @@ class EnvRewardRecorder(BaseCallback):
         self._vec_normalize: VecNormalize | None = None  # the one normalising rewards, looked up per rollout
 
     def _on_rollout_start(self) -> None:
-        buffer = self.model.rollout_buffer  # type: ignore[attr-defined]
+        assert isinstance(self.model, OnPolicyAlgorithm), "the recorder runs inside an on-policy learn()"
+        buffer = self.model.rollout_buffer
         self.rewards = np.zeros((buffer.buffer_size, buffer.n_envs), dtype=np.float32)
         vec_normalize = self.model.get_vec_normalize_env()
         self._vec_normalize = (
@@ -380,12 +363,6 @@ class CompoundRewardNormalizer:
 
 
 # ---------------------------------------------------------------------------------------- helpers
-def _map_obs(obs: Observations, fn: Callable[[np.ndarray], np.ndarray]) -> Observations:
-    return {k: fn(v) for k, v in obs.items()} if isinstance(obs, dict) else fn(obs)
-
-
-def _masked_mean(x: th.Tensor, mask: th.Tensor) -> th.Tensor:
-    return (x * mask).sum() / mask.sum().clamp(min=1.0)
 
 
 def _share(env_part: np.ndarray, imitation_part: np.ndarray) -> float:
@@ -395,8 +372,9 @@ def _share(env_part: np.ndarray, imitation_part: np.ndarray) -> float:
 
 
 # ---------------------------------------------------------------------------------------- the mixin
-class AdversarialMixin(BehaviorCloningMixin):
-    """Adversarial imitation on top of an on-policy SB3 algorithm: ``class RIRL(AdversarialMixin, RecurrentPPO)``.
+class AdversarialMixin(HostAlgorithm):
+    """Adversarial imitation on top of an on-policy SB3 algorithm; the imitation options build on it
+    (:class:`~sb3_rirl.cloning.ImitationMixin`), and ``class RIRL(ImitationMixin, RecurrentPPO)``.
 
     :param demonstrations: a :class:`~sb3_rirl.demos.Demonstrations`, a path to one saved with
         ``Demonstrations.save``, or ``None`` to record ``n_demo_episodes`` with the env's registered scripted
@@ -408,30 +386,13 @@ class AdversarialMixin(BehaviorCloningMixin):
     :param normalize_imitation_reward: standardise ``r_im`` with running statistics (before clipping)
     :param n_demo_episodes: episodes recorded when ``demonstrations`` is None
     :param discriminator_kwargs: see :class:`DiscriminatorConfig`
-    :param kwargs: the imitation options of :class:`~sb3_rirl.behavior_cloning.BehaviorCloningMixin`
-        (``bc_warm_start``, ``bc_coef``, ``bc_anneal_steps``, ``bc_batch_size``, ``bc_window_length``,
-        ``bc_n_updates``, ``dagger``; all off by default), then every argument of the base algorithm
+    :param kwargs: every argument of the base algorithm
     """
 
     #: the discriminator class of this algorithm
     discriminator_class: ClassVar[type[Discriminator]] = RecurrentDiscriminator
     #: policy_kwargs used when the user passes none
     default_policy_kwargs: ClassVar[dict[str, Any]] = {}
-
-    # attributes provided by the SB3 base algorithm
-    rollout_buffer: RolloutBuffer
-    policy: Any
-    env: VecEnv | None
-    device: th.device
-    n_envs: int
-    n_steps: int
-    seed: int | None
-    logger: Any
-    observation_space: gym.spaces.Space
-    action_space: gym.spaces.Space
-    _last_obs: Any
-    _last_episode_starts: np.ndarray | None
-    _current_progress_remaining: float
 
     def __init__(
         self,
@@ -477,7 +438,7 @@ class AdversarialMixin(BehaviorCloningMixin):
                 raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
         if kwargs.get("policy_kwargs") is None:
             kwargs["policy_kwargs"] = copy.deepcopy(self.default_policy_kwargs)
-        super().__init__(policy, env, _init_setup_model=False, **kwargs)  # type: ignore[call-arg]
+        super().__init__(policy, env, _init_setup_model=False, **kwargs)
         if _init_setup_model:
             self._setup_model()
 
@@ -508,7 +469,7 @@ class AdversarialMixin(BehaviorCloningMixin):
         self._disc_config = resolve_discriminator_kwargs(
             self.discriminator_kwargs, self.discriminator_class.is_recurrent, self.n_steps
         )
-        _number("mu", self.mu, 0.0, 1.0)
+        number_in("mu", self.mu, 0.0, 1.0)
         if self.reward_form not in REWARD_FORMS:
             raise ValueError(
                 f"unknown reward_form {self.reward_form!r}; choose one of {sorted(REWARD_FORMS)}"
@@ -528,12 +489,11 @@ class AdversarialMixin(BehaviorCloningMixin):
 
     def _derived_seed(self, stream: int) -> int:
         """A seed for one of the discriminator's random streams, derived from the model's seed."""
-        entropy = None if self.seed is None else [int(self.seed) % 2**32, 0x5B3D15C, stream]
-        return int(np.random.SeedSequence(entropy).generate_state(1)[0])
+        return derive_seed(self.seed, 0x5B3D15C, stream)
 
     def _setup_model(self) -> None:
         self._check_adversarial_arguments()
-        super()._setup_model()  # type: ignore[misc]
+        super()._setup_model()
         cfg = self._disc_config
         disc_kwargs: dict[str, Any] = {"net_arch": list(cfg.net_arch), "activation_fn": cfg.activation_fn}
         if self.discriminator_class.is_recurrent:
@@ -580,9 +540,43 @@ class AdversarialMixin(BehaviorCloningMixin):
         else:
             demos = self._record_demonstrations()
         if self.env is not None:
-            demos.check_compatible(self.env)
+            demos = self._as_env_sees_them(demos, self.env)
         self._demonstrations, self._demonstrations_source = demos, source
         return demos
+
+    @staticmethod
+    def _as_env_sees_them(demos: Demonstrations, env: VecEnv) -> Demonstrations:
+        """``demos`` checked against ``env``; channel-last image observations recorded on the raw env are
+        transposed as SB3's ``VecTransposeImage`` (which wraps image envs) transposes the env's."""
+        transpose = unwrap_vec_wrapper(env, VecTransposeImage)
+        if not isinstance(transpose, VecTransposeImage):
+            demos.check_compatible(env)
+            return demos
+        try:
+            demos.check_compatible(env)
+            return demos  # recorded on the transposed env already
+        except ValueError as err:
+            try:
+                demos.check_compatible(transpose.venv)
+            except ValueError:
+                raise err from None
+
+        def channel_first(obs: Observations) -> Observations:
+            return transpose.transpose_observations(dict(obs) if isinstance(obs, dict) else obs)
+
+        metadata = copy.deepcopy(demos.metadata)
+        metadata["observation_space"] = describe_space(env.observation_space)
+        transposed = Demonstrations(
+            channel_first(demos.observations),
+            demos.actions,
+            demos.rewards,
+            demos.episode_lengths,
+            channel_first(demos.final_observations),
+            demos.infos,
+            metadata,
+        )
+        transposed.check_compatible(env)
+        return transposed
 
     def _record_demonstrations(self) -> Demonstrations:
         env_id = None if self.env is None else experts.env_id(self.env)
@@ -606,7 +600,7 @@ class AdversarialMixin(BehaviorCloningMixin):
                 demos = record(demo_env, n_episodes=int(self.n_demo_episodes), seed=self._derived_seed(3))
             finally:
                 demo_env.close()
-        if self.verbose >= 1:  # type: ignore[attr-defined]
+        if self.verbose >= 1:
             print(f"{name}: recorded {demos.n_episodes} expert episodes ({len(demos)} steps) on {env_id}")
         return demos
 
@@ -620,17 +614,17 @@ class AdversarialMixin(BehaviorCloningMixin):
         progress_bar: bool = False,
     ) -> tuple[int, BaseCallback]:
         self._resolve_demonstrations()
-        return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)  # type: ignore[misc]
+        return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
 
     def _init_callback(self, callback: MaybeCallback, progress_bar: bool = False) -> BaseCallback:
         callbacks = callback if isinstance(callback, list) else ([] if callback is None else [callback])
         callbacks = [cb if isinstance(cb, BaseCallback) else ConvertCallback(cb) for cb in callbacks]
-        return super()._init_callback(CallbackList([self._env_reward_recorder, *callbacks]), progress_bar)  # type: ignore[misc]
+        return super()._init_callback(CallbackList([self._env_reward_recorder, *callbacks]), progress_bar)
 
     def collect_rollouts(
         self, env: VecEnv, callback: BaseCallback, rollout_buffer: RolloutBuffer, n_rollout_steps: int
     ) -> bool:
-        if not super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps):  # type: ignore[misc]
+        if not super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps):
             return False
         self.relabel_rollout(rollout_buffer)
         return True
@@ -639,26 +633,26 @@ class AdversarialMixin(BehaviorCloningMixin):
         """SB3's ``save``, written to a temporary file first and then renamed over ``path``: a run killed
         while saving leaves the previous file whole (a file object is written to directly)."""
         if not isinstance(path, (str, os.PathLike)):
-            return super().save(path, exclude, include)  # type: ignore[misc]
+            return super().save(path, exclude, include)
         final = Path(path)
         if final.suffix == "":  # SB3's convention: "model" is saved as "model.zip"
             final = Path(f"{final}.zip")
         final.parent.mkdir(parents=True, exist_ok=True)
         tmp = final.with_name(f".{final.name}.{os.getpid()}.tmp.zip")
         try:
-            super().save(tmp, exclude, include)  # type: ignore[misc]
+            super().save(tmp, exclude, include)
             os.replace(tmp, final)
         finally:
             tmp.unlink(missing_ok=True)
         return None
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
-        state_dicts, other = super()._get_torch_save_params()  # type: ignore[misc]
+        state_dicts, other = super()._get_torch_save_params()
         return [*state_dicts, "discriminator", "discriminator.optimizer"], other
 
     def _excluded_save_params(self) -> list[str]:
         excluded = [
-            *super()._excluded_save_params(),  # type: ignore[misc]
+            *super()._excluded_save_params(),
             "_disc_state",
             "_disc_context",
             "last_relabel_stats",
@@ -689,7 +683,7 @@ class AdversarialMixin(BehaviorCloningMixin):
             logits, self.reward_form, self.imitation_reward_clip, self._imitation_reward_rms
         )
         assert self._last_episode_starts is not None
-        vec_normalize = self.get_vec_normalize_env()  # type: ignore[attr-defined]
+        vec_normalize = self.get_vec_normalize_env()
         if recorder.raw_rewards is not None and vec_normalize is not None:
             # scale-consistent mix: the compound of the *raw* env reward, normalised as VecNormalize would
             compound = self.mu * recorder.raw_rewards.astype(np.float64) + (1.0 - self.mu) * r_im.astype(
@@ -726,11 +720,14 @@ class AdversarialMixin(BehaviorCloningMixin):
 
     def _last_values(self) -> th.Tensor:
         """V(s_T) of the observation after the rollout, recomputed (RecurrentPPO's locals are stale)."""
-        obs = obs_as_tensor(self._last_obs, self.device)
+        assert self._last_obs is not None, "set by collect_rollouts"
+        # (a dict of tensors for Dict observations: the policies take either, whatever their annotations say)
+        obs = cast(th.Tensor, obs_as_tensor(self._last_obs, self.device))
         with th.no_grad():
             if isinstance(self.policy, RecurrentActorCriticPolicy):
                 starts = th.tensor(self._last_episode_starts, dtype=th.float32, device=self.device)
-                return self.policy.predict_values(obs, self._last_lstm_states.vf, starts)  # type: ignore[attr-defined, arg-type]
+                h, c = self._last_lstm_states.vf
+                return self.policy.predict_values(obs, (h, c), starts)
             return self.policy.predict_values(obs)
 
     def _buffer_actions(self, actions: np.ndarray) -> np.ndarray:
@@ -742,7 +739,7 @@ class AdversarialMixin(BehaviorCloningMixin):
 
     def _expert_observations(self, obs: Observations) -> Observations:
         """Expert observations in the space of the buffer's: normalised with the current VecNormalize stats."""
-        vec_normalize = self.get_vec_normalize_env()  # type: ignore[attr-defined]
+        vec_normalize = self.get_vec_normalize_env()
         if vec_normalize is not None and vec_normalize.norm_obs:
             return vec_normalize.normalize_obs(obs)
         return obs
@@ -757,22 +754,14 @@ class AdversarialMixin(BehaviorCloningMixin):
     ) -> tuple[Observations, np.ndarray, np.ndarray]:
         """``n`` windows of ``length`` steps of one env, cut at episode starts and at the rollout's end.
 
-        Sampled like the expert's (``Demonstrations.windows``): first step uniform over all buffered steps.
+        Sampled like the expert's (:func:`~sb3_rirl.demos.windows.sample_windows`): first step uniform over
+        all buffered steps.
         """
         rng = self._disc_rng
         assert rng is not None
-        n_steps, n_envs = buffer.buffer_size, buffer.n_envs
-        flat_start = rng.integers(0, n_steps * n_envs, size=n)
-        t0, env = flat_start // n_envs, flat_start % n_envs
-        steps = t0[:, None] + np.arange(length)[None, :]
-        in_rollout = steps < n_steps
-        steps = np.minimum(steps, n_steps - 1)
-        starts = buffer.episode_starts[steps, env[:, None]].astype(bool)
-        starts[:, 0] = False
-        mask = in_rollout & (np.cumsum(starts, axis=1) == 0)
-        obs = _map_obs(buffer.observations, lambda a: a[steps, env[:, None]])  # type: ignore[arg-type]
-        actions = self._buffer_actions(buffer.actions[steps, env[:, None]])
-        return obs, actions, mask
+        windows = sample_windows(buffer.episode_starts, n, length, rng)
+        obs = windows.take_obs(buffer.observations)
+        return obs, self._buffer_actions(windows.take(buffer.actions)), windows.mask
 
     def _expert_windows(self, n: int, length: int) -> tuple[Observations, np.ndarray, np.ndarray]:
         demos = self._demonstrations
@@ -797,7 +786,7 @@ class AdversarialMixin(BehaviorCloningMixin):
         mixed = (eps * expert + (1.0 - eps) * policy).detach().requires_grad_(True)
         logits = self.discriminator.window_logits(mixed)
         (grad,) = th.autograd.grad((logits * mask).sum(), mixed, create_graph=True)
-        return _masked_mean((grad.norm(dim=-1) - 1.0) ** 2, mask)
+        return masked_mean((grad.norm(dim=-1) - 1.0) ** 2, mask)
 
     def _discriminator_loss(
         self, buffer: RolloutBuffer, n: int, length: int, with_penalty: bool
@@ -812,15 +801,15 @@ class AdversarialMixin(BehaviorCloningMixin):
         pm = th.as_tensor(p_mask, dtype=th.float32, device=self.device)
         le, lp = disc.window_logits(expert), disc.window_logits(policy)
         target = th.full_like(le, 1.0 - cfg.label_smoothing)
-        loss_e = _masked_mean(F.binary_cross_entropy_with_logits(le, target, reduction="none"), em)
-        loss_p = _masked_mean(F.binary_cross_entropy_with_logits(lp, th.zeros_like(lp), reduction="none"), pm)
+        loss_e = masked_mean(F.binary_cross_entropy_with_logits(le, target, reduction="none"), em)
+        loss_p = masked_mean(F.binary_cross_entropy_with_logits(lp, th.zeros_like(lp), reduction="none"), pm)
         loss = 0.5 * (loss_e + loss_p)
         stats = {
             "loss": loss.item(),
-            "expert_acc": _masked_mean((le > 0).float(), em).item(),
-            "policy_acc": _masked_mean((lp < 0).float(), pm).item(),
-            "expert_estimate": _masked_mean(th.sigmoid(le), em).item(),
-            "policy_estimate": _masked_mean(th.sigmoid(lp), pm).item(),
+            "expert_acc": masked_mean((le > 0).float(), em).item(),
+            "policy_acc": masked_mean((lp < 0).float(), pm).item(),
+            "expert_estimate": masked_mean(th.sigmoid(le), em).item(),
+            "policy_estimate": masked_mean(th.sigmoid(lp), pm).item(),
         }
         if with_penalty:
             penalty = self._gradient_penalty(expert, policy, em * pm)
@@ -834,8 +823,9 @@ class AdversarialMixin(BehaviorCloningMixin):
         cfg, disc = self._disc_config, self.discriminator
         learning_rate = self._disc_lr_schedule(self._current_progress_remaining)
         update_learning_rate(disc.optimizer, learning_rate)
-        length = int(cfg.window_length) if disc.is_recurrent else 1  # type: ignore[arg-type]
-        n = int(cfg.batch_size)  # type: ignore[arg-type]
+        assert cfg.window_length is not None and cfg.batch_size is not None, "resolved in _setup_model"
+        length = int(cfg.window_length) if disc.is_recurrent else 1
+        n = int(cfg.batch_size)
         use_penalty = float(cfg.gradient_penalty or 0.0) > 0 and cfg.n_updates > 0
         history: list[dict[str, float]] = []
         n_steps_taken = 0
@@ -866,7 +856,7 @@ class AdversarialMixin(BehaviorCloningMixin):
         across rollouts and reset at episode starts, exactly as the recurrent policy's.
         """
         n_steps, n_envs = buffer.buffer_size, buffer.n_envs
-        obs = _map_obs(buffer.observations, lambda a: a.swapaxes(0, 1))  # type: ignore[arg-type]
+        obs = map_obs(buffer.observations, lambda a: a.swapaxes(0, 1))
         actions = self._buffer_actions(buffer.actions).swapaxes(0, 1)
         starts = th.as_tensor(buffer.episode_starts.T, dtype=th.float32, device=self.device)
         with th.no_grad():
@@ -887,7 +877,8 @@ class AdversarialMixin(BehaviorCloningMixin):
         last steps are kept for the next one; without it the first step starts a context.
         """
         cfg = self._disc_config
-        context, stride = int(cfg.window_length), int(cfg.context_stride)  # type: ignore[arg-type]
+        assert cfg.window_length is not None and cfg.context_stride is not None, "resolved in _setup_model"
+        context, stride = int(cfg.window_length), int(cfg.context_stride)
         n_history = context - stride
         previous = self._disc_context if carry else None
         if previous is None:  # nothing before: the first step starts a context
@@ -931,7 +922,7 @@ class AdversarialMixin(BehaviorCloningMixin):
         )
         starts_t = th.as_tensor(starts, device=self.device)
         with th.no_grad():
-            features = self._features(_map_obs(observations, np.array), np.array(actions), (n,))
+            features = self._features(map_obs(observations, np.array), np.array(actions), (n,))
             if self.discriminator.is_recurrent and context == "window":
                 return self._windowed_logits(features[None], starts_t[None], carry=False)[0].cpu().numpy()
             state = self.discriminator.initial_state(1, self.device)

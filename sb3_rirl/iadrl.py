@@ -11,8 +11,8 @@ from typing import Any, ClassVar, TypeVar
 from stable_baselines3 import PPO
 from stable_baselines3.common.type_aliases import MaybeCallback
 
-from sb3_rirl.discriminator import MlpDiscriminator
-from sb3_rirl.gail_recurrent import AdversarialMixin
+from sb3_rirl.cloning import ImitationMixin
+from sb3_rirl.networks.discriminator import MlpDiscriminator
 
 __all__ = ["IADRL", "MLP_PAPER_POLICY_KWARGS"]
 
@@ -22,7 +22,7 @@ SelfIADRL = TypeVar("SelfIADRL", bound="IADRL")
 MLP_PAPER_POLICY_KWARGS: dict[str, Any] = {"net_arch": {"pi": [512, 512, 512], "vf": [512, 512, 512]}}
 
 
-class IADRL(AdversarialMixin, PPO):
+class IADRL(ImitationMixin, PPO):
     """PPO with an MLP discriminator and the mixed reward ``mu * r_env + (1 - mu) * r_im``.
 
     Arguments as :class:`~sb3_rirl.rirl.RIRL` (``discriminator_kwargs`` without the LSTM and window keys:

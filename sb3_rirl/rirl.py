@@ -1,8 +1,9 @@
 """RIRL: Recurrent Imitation and Reinforcement Learning (RecurrentPPO + an LSTM GAIL discriminator).
 
-The policy is sb3-contrib's RecurrentPPO with the fast sequence path of :mod:`sb3_rirl.policies`; the
+The policy is sb3-contrib's RecurrentPPO with the fast sequence path of :mod:`sb3_rirl.networks.policies`; the
 reward is ``mu * r_env + (1 - mu) * log D(a_t, O_t)`` with D an LSTM discriminator (paper eqs 1-4). All the
-adversarial machinery lives in :class:`~sb3_rirl.gail_recurrent.AdversarialMixin`.
+adversarial machinery lives in :class:`~sb3_rirl.gail_recurrent.AdversarialMixin`, the imitation options
+(BC warm start, BC auxiliary loss, DAgger) in :class:`~sb3_rirl.cloning.ImitationMixin`, which builds on it.
 """
 
 from __future__ import annotations
@@ -14,16 +15,16 @@ from sb3_contrib import RecurrentPPO
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import MaybeCallback
 
-from sb3_rirl.discriminator import RecurrentDiscriminator
-from sb3_rirl.gail_recurrent import AdversarialMixin
-from sb3_rirl.policies import PAPER_POLICY_KWARGS, POLICY_ALIASES
+from sb3_rirl.cloning import ImitationMixin
+from sb3_rirl.networks.discriminator import RecurrentDiscriminator
+from sb3_rirl.networks.policies import PAPER_POLICY_KWARGS, POLICY_ALIASES
 
 __all__ = ["RIRL"]
 
 SelfRIRL = TypeVar("SelfRIRL", bound="RIRL")
 
 
-class RIRL(AdversarialMixin, RecurrentPPO):
+class RIRL(ImitationMixin, RecurrentPPO):
     """RecurrentPPO trained on ``mu * r_env + (1 - mu) * r_im`` with a recurrent discriminator.
 
     :param policy: ``"MlpLstmPolicy"`` / ``"MultiInputLstmPolicy"`` (the fast sb3_rirl classes) or a class
@@ -39,10 +40,10 @@ class RIRL(AdversarialMixin, RecurrentPPO):
         two 128-unit layers, Adam 3e-4, 4 updates of 16 windows of 32 steps per rollout)
     :param bc_warm_start: ``None`` (default, off), ``True`` or a dict: behaviour-cloning warm start of the
         LSTM policy on the demonstrations at the first ``learn()`` (see
-        :class:`~sb3_rirl.behavior_cloning.WarmStartConfig`)
+        :class:`~sb3_rirl.cloning.WarmStartConfig`)
     :param bc_coef: weight of the behaviour-cloning updates after each PPO update (0, the default: off);
         with ``bc_anneal_steps``, ``bc_batch_size``, ``bc_window_length`` and ``bc_n_updates`` (see
-        :class:`~sb3_rirl.behavior_cloning.BehaviorCloningMixin`)
+        :class:`~sb3_rirl.cloning.ImitationMixin`)
     :param dagger: ``False`` (default), ``True`` or a dict: label the learner's own states with the env's
         registered expert and add them to the behaviour-cloning updates (needs ``bc_coef > 0``)
     :param policy_kwargs: None gives the paper's sizes (LSTM 128, three 512-unit layers for actor and critic)

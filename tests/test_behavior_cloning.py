@@ -17,10 +17,10 @@ from adversarial_fixtures import (
 from sb3_contrib import RecurrentPPO
 from stable_baselines3.common.save_util import load_from_zip_file
 
-from sb3_rirl.behavior_cloning import bc_coefficient, demo_episodes, demo_nll, discounted_returns
+from sb3_rirl.cloning import bc_coefficient, demo_episodes, demo_nll, discounted_returns
 from sb3_rirl.demos import record
 from sb3_rirl.iadrl import IADRL
-from sb3_rirl.policies import MlpLstmPolicy
+from sb3_rirl.networks.policies import MlpLstmPolicy
 from sb3_rirl.rirl import RIRL
 
 N_STEPS = 16

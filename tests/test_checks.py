@@ -10,7 +10,7 @@ from adversarial_fixtures import TINY_POLICY, TINY_RECURRENT_D, cartpole_demos
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from sb3_rirl.checks import VecCheckFinite, check_finite_parameters
+from sb3_rirl.common.checks import VecCheckFinite, check_finite_parameters
 from sb3_rirl.rirl import RIRL
 
 
@@ -75,7 +75,7 @@ def test_zoo_runs_check_their_envs(tmp_path):
     """rl-zoo3 runs built by our ExperimentManager get the check below VecNormalize."""
     import argparse
 
-    from sb3_rirl import zoo
+    from sb3_rirl.experiments import zoo
 
     zoo.register()
     manager = zoo.experiment_manager_class()(

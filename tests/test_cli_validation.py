@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sb3_rirl import cli
-from sb3_rirl.train import check_budget
+from sb3_rirl.experiments import cli
+from sb3_rirl.experiments.zoo import check_budget
 
 COMPARE = ["compare", "--env", "CartPole-v1", "--algos", "ppo", "-q"]
 
@@ -70,16 +70,14 @@ def test_train_budget_check_leaves_other_flags_alone():
 
 
 def test_demos_knows_the_novel_twin_experts_and_refuses_to_overwrite(tmp_path, monkeypatch, capsys):
-    from sb3_rirl import demos_cli, experts, zoo
+    from sb3_rirl.experiments import demos_cli
+    from sb3_rirl.experts import twin
 
     class Pusher:  # stands in for the twin's trained model
         def predict(self, obs, state=None, episode_start=None, deterministic=True):
             return np.ones(len(obs), dtype=np.int64), state
 
-    monkeypatch.setattr(zoo, "_load_twin", lambda twin_id, seed: Pusher())
-    monkeypatch.setattr(
-        experts, "_REGISTRY", {k: v for k, v in experts._REGISTRY.items() if "NoVel" not in k}
-    )
+    monkeypatch.setattr(twin, "_load_twin", lambda twin_id, seed: Pusher())
     out = tmp_path / "d.npz"
     args = ["--env", "CartPoleNoVel-v1", "--episodes", "1", "--out", str(out)]
     assert demos_cli.main(args) == 0 and out.is_file()
@@ -105,7 +103,8 @@ def test_env_kwargs_take_pairs_or_json_everywhere(values, expected):
 
 def test_max_steps_above_the_registered_limit_holds_in_evaluate_render_and_demos():
     """Training honours max_steps=1000 on Small (registered limit 450): testing and recording must too."""
-    from sb3_rirl import demos, evaluation
+    from sb3_rirl import demos
+    from sb3_rirl.experiments import evaluation
 
     env = evaluation.make_env_fn("RFIDStoreSmall-v0", {"max_steps": 1000})()
     assert env.spec.max_episode_steps == 1000
@@ -123,7 +122,7 @@ def test_racetrack_render_draws_every_frame(tmp_path):
     from PIL import Image, ImageSequence
 
     out = tmp_path / "race.gif"
-    cmd = [sys.executable, "-m", "sb3_rirl.cli", "render", "expert", "--env", "RacetrackNoVel-v0", "--max-steps", "8",
+    cmd = [sys.executable, "-m", "sb3_rirl.experiments.cli", "render", "expert", "--env", "RacetrackNoVel-v0", "--max-steps", "8",
            "--out", str(out)]  # fmt: skip
     proc = subprocess.run(
         cmd, env={**os.environ, "SDL_VIDEODRIVER": "dummy"}, capture_output=True, text=True, timeout=300
@@ -154,7 +153,7 @@ def test_constructor_errors_name_the_real_cause(kwargs, message):
 def test_loading_errors_name_the_real_cause(tmp_path):
     from adversarial_fixtures import TINY_POLICY, TINY_RECURRENT_D, cartpole_demos, cartpole_env
 
-    from sb3_rirl import evaluation
+    from sb3_rirl.experiments import evaluation
     from sb3_rirl.rirl import RIRL
 
     demos = cartpole_demos()
@@ -189,7 +188,7 @@ def test_out_under_a_file_is_refused_before_the_episode_runs(tmp_path, capsys):
 
 
 def test_a_failed_train_leaves_no_empty_log_folders(tmp_path):
-    from sb3_rirl.train import run_zoo
+    from sb3_rirl.experiments.zoo import run_zoo
 
     logs = tmp_path / "logs"
     with pytest.raises(BaseException):  # noqa: B017  (rl-zoo3 raises whatever the bad value causes)

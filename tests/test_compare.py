@@ -15,7 +15,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from sb3_rirl import cli, compare, evaluation
+from sb3_rirl.experiments import cli, compare, evaluation, report
 
 ENV = "RFIDStoreSmall-v0"
 TINY = [
@@ -64,8 +64,8 @@ def finished(tmp_path_factory, tiny):
 def test_compare_writes_every_artefact(finished):
     out = finished
     for name in (
-        *compare.FIGURES,
-        compare.TABLE,
+        *report.FIGURES,
+        report.TABLE,
         "training.csv",
         "evaluation.csv",
         "runs.csv",
@@ -101,7 +101,7 @@ def test_compare_writes_every_artefact(finished):
             rows = [r for r in training if r["algo"] == algo and r["train_seed"] == seed]
             assert len(rows) >= 2 and all(0 < int(r["length"]) <= limit for r in rows)
             assert [int(r["episode"]) for r in rows] == list(range(len(rows)))
-    table = (out / compare.TABLE).read_text()
+    table = (out / report.TABLE).read_text()
     assert "## stochastic actions" in table and "## deterministic actions" in table
     assert "| rirl | 2 |" in table and "| expert | - | 100.0" in table
 
@@ -109,7 +109,7 @@ def test_compare_writes_every_artefact(finished):
 def test_table_lists_each_seeds_full_scan_rate(finished):
     with open(finished / "evaluation.csv") as f:
         test = list(csv.DictReader(f))
-    lines = (finished / compare.TABLE).read_text().splitlines()
+    lines = (finished / report.TABLE).read_text().splitlines()
     header = next(line for line in lines if line.startswith("| algorithm"))
     column = [c.strip() for c in header.strip("|").split("|")].index("full-scan % per seed")
     stochastic = lines.index("## stochastic actions")
@@ -161,12 +161,12 @@ def test_changed_test_settings_re_evaluate_without_retraining(tmp_path):
     folder = out / "runs" / "ppo" / "seed_0"
     model_zip = next(folder.glob("zoo/**/CartPole-v1.zip"))
     trained = (model_zip.stat().st_mtime_ns, (folder / "trained.json").read_text())
-    assert len(compare._read_rows(out / "evaluation.csv")) == 2 * 2  # episodes x modes
+    assert len(report.read_rows(out / "evaluation.csv")) == 2 * 2  # episodes x modes
     seen = {}
     real = compare.evaluate_run
 
     def spy(spec, out_, model=None, normalize=None):
-        seen["results_md"] = (out / compare.TABLE).exists()
+        seen["results_md"] = (out / report.TABLE).exists()
         return real(spec, out_, model, normalize)
 
     compare.evaluate_run = spy
@@ -176,7 +176,7 @@ def test_changed_test_settings_re_evaluate_without_retraining(tmp_path):
         compare.evaluate_run = real
     assert seen == {"results_md": False}  # the old table was gone before the run changed
     assert (model_zip.stat().st_mtime_ns, (folder / "trained.json").read_text()) == trained
-    assert len(compare._read_rows(out / "evaluation.csv")) == 3 * 2
+    assert len(report.read_rows(out / "evaluation.csv")) == 3 * 2
     assert json.loads((folder / "done.json").read_text())["spec"]["eval_episodes"] == 3
 
 
@@ -202,12 +202,12 @@ def test_plot_regenerates_from_csvs_alone(finished, tmp_path):
     for name in ("training.csv", "evaluation.csv", "runs.csv", "compare.json"):
         shutil.copy(finished / name, copy / name)
     assert cli.main(["plot", str(copy)]) == 0
-    for name in (*compare.FIGURES, compare.TABLE):
+    for name in (*report.FIGURES, report.TABLE):
         assert (copy / name).stat().st_size > 0
-    assert (copy / compare.TABLE).read_text() == (finished / compare.TABLE).read_text()
+    assert (copy / report.TABLE).read_text() == (finished / report.TABLE).read_text()
     assert json.loads((copy / "compare.json").read_text())["env_id"] == ENV
     with pytest.raises(FileNotFoundError, match="run `rirl compare"):
-        compare.plot(tmp_path / "empty")
+        report.plot(tmp_path / "empty")
 
 
 def test_clear_errors(tmp_path, capsys):
@@ -241,7 +241,7 @@ def _alive(pid: int) -> bool:
 def test_pool_workers_exit_when_compare_is_killed():
     script = (
         "import os, time\n"
-        "from sb3_rirl import compare\n"
+        "from sb3_rirl.experiments import compare\n"
         "pool = compare.worker_pool(1)\n"
         "print(pool.submit(os.getpid).result(), flush=True)\n"
         "pool.submit(time.sleep, 120)\n"

@@ -13,9 +13,9 @@ import math
 import numpy as np
 import pytest
 
-from sb3_rirl import cli, compare, evaluation
 from sb3_rirl.envs.racetrack import ENV_ID
-from sb3_rirl.evaluation import EpisodeMetrics
+from sb3_rirl.experiments import cli, evaluation, report
+from sb3_rirl.experiments.evaluation import EpisodeMetrics
 
 HORIZON = 30
 TINY = {
@@ -32,7 +32,7 @@ TINY = {
 @pytest.fixture(scope="module")
 def finished(tmp_path_factory):
     """A tiny comparison through the command line, with the horizon shortened by ``--env-kwargs``."""
-    from sb3_rirl import cli
+    from sb3_rirl.experiments import cli
 
     out = tmp_path_factory.mktemp("racetrack")
     params = [f"{k}:{v!r}" if not isinstance(v, dict) else f"{k}:dict(**{v!r})" for k, v in TINY.items()]
@@ -58,10 +58,10 @@ def _rows(path):
 
 
 def test_compare_writes_racetrack_artefacts(finished):
-    for name in (*compare.FIGURES[:2], "fig8_distance_cdf.png", compare.TABLE, "evaluation.csv", "runs.csv"):
+    for name in (*report.FIGURES[:2], "fig8_distance_cdf.png", report.TABLE, "evaluation.csv", "runs.csv"):
         assert (finished / name).stat().st_size > 0, name
-    assert not (finished / compare.FIGURES[2]).exists()  # no tags on the racetrack: no unscanned CDF
-    table = (finished / compare.TABLE).read_text()
+    assert not (finished / report.FIGURES[2]).exists()  # no tags on the racetrack: no unscanned CDF
+    table = (finished / report.TABLE).read_text()
     assert "| success % | crash % | collision % | distance at end (mean) |" in table
     assert "full-scan" not in table
     # the expert drives the whole (short) horizon on every test seed without a crash
@@ -96,9 +96,9 @@ def test_racetrack_rows_and_summaries_agree(finished):
 def test_plot_redraws_racetrack_table(finished, tmp_path):
     for name in ("training.csv", "evaluation.csv", "runs.csv", "compare.json"):
         (tmp_path / name).write_bytes((finished / name).read_bytes())
-    paths = compare.plot(tmp_path)
-    assert set(paths) == {*compare.FIGURES[:2], "fig8_distance_cdf.png", compare.TABLE}
-    assert (tmp_path / compare.TABLE).read_text() == (finished / compare.TABLE).read_text()
+    paths = report.plot(tmp_path)
+    assert set(paths) == {*report.FIGURES[:2], "fig8_distance_cdf.png", report.TABLE}
+    assert (tmp_path / report.TABLE).read_text() == (finished / report.TABLE).read_text()
 
 
 def test_evaluate_expert_cli_reports_racetrack_metrics(tmp_path):

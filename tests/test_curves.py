@@ -11,7 +11,7 @@ from adversarial_fixtures import TINY_POLICY
 from sb3_contrib import RecurrentPPO
 from stable_baselines3.common.env_util import make_vec_env
 
-from sb3_rirl import cli, compare, evaluation
+from sb3_rirl.experiments import cli, compare, evaluation, report
 
 ENV = "CartPoleNoVel-v1"
 
@@ -65,12 +65,12 @@ def test_curve_summary_mean_and_t_interval_against_hand_values():
         for t, vals in ((10, [1.0, 2.0, 6.0]), (20, [4.0, 4.0, 4.0]))
         for s, v in enumerate(vals)
     ] + [{"algo": "a", "mode": "deterministic", "timesteps": 30, "train_seed": 0, "mean_return": 9.0}]
-    s = compare.curve_summary(rows)[("a", "deterministic")]
+    s = report.curve_summary(rows)[("a", "deterministic")]
     assert list(s["timesteps"]) == [10, 20]  # the point only one seed reached is left out
     assert np.allclose(s["mean"], [3.0, 4.0])
     half = 4.303 * np.std([1.0, 2.0, 6.0], ddof=1) / np.sqrt(3)
     assert np.allclose(s["high"] - s["mean"], [half, 0.0]) and np.allclose(s["mean"] - s["low"], [half, 0.0])
-    assert compare.t_quantile_975(1) == 12.706 and compare.t_quantile_975(100) == 1.960
+    assert report.t_quantile_975(1) == 12.706 and report.t_quantile_975(100) == 1.960
 
 
 def test_compare_with_eval_freq_writes_curves_and_figure(tmp_path):
@@ -82,7 +82,7 @@ def test_compare_with_eval_freq_writes_curves_and_figure(tmp_path):
     rows = list(csv.DictReader(open(out / "curves.csv")))
     assert {(r["algo"], int(r["train_seed"])) for r in rows} == {("ppo_lstm", 0), ("ppo_lstm", 1)}
     assert sorted({int(r["timesteps"]) for r in rows}) == [256, 512]
-    assert (out / compare.CURVE_FIGURE).stat().st_size > 0
+    assert (out / report.CURVE_FIGURE).stat().st_size > 0
     bad = [
         "compare",
         "--env",

@@ -106,7 +106,7 @@ def test_save_load_with_dagger(tmp_path, pendulum_expert, demos):
 
 
 def test_dagger_needs_a_registered_expert(demos, monkeypatch):
-    # sb3_rirl.zoo registers a twin-env expert for CartPoleNoVel-v1 when it is imported by another test
+    # sb3_rirl.experiments.zoo registers a twin-env expert for CartPoleNoVel-v1 when it is imported by another test
     monkeypatch.delitem(experts._REGISTRY, "CartPoleNoVel-v1", raising=False)
     with pytest.raises(
         ValueError, match="dagger needs the env's registered scripted expert.*'CartPoleNoVel-v1'"

@@ -289,7 +289,7 @@ def test_imitation_missing_gives_install_hint(monkeypatch):
 
 # --------------------------------------------------------------------------- CLI
 def test_cli_records_and_saves(count_expert, tmp_path, capsys):
-    from sb3_rirl.demos_cli import main
+    from sb3_rirl.experiments.demos_cli import main
 
     out = tmp_path / "demos" / "count.npz"
     assert main(["--env", COUNT_ID, "--episodes", "4", "--seed", "2", "--out", str(out), "--progress"]) == 0
@@ -302,7 +302,7 @@ def test_cli_records_and_saves(count_expert, tmp_path, capsys):
 
 
 def test_cli_errors(capsys):
-    from sb3_rirl.demos_cli import main
+    from sb3_rirl.experiments.demos_cli import main
 
     with pytest.raises(SystemExit) as exc:
         main(["--env", "CartPole-v1"])

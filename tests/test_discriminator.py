@@ -5,7 +5,11 @@ import pytest
 import torch as th
 from gymnasium import spaces
 
-from sb3_rirl.discriminator import MlpDiscriminator, RecurrentDiscriminator, check_discriminator_spaces
+from sb3_rirl.networks.discriminator import (
+    MlpDiscriminator,
+    RecurrentDiscriminator,
+    check_discriminator_spaces,
+)
 
 OBS = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
 

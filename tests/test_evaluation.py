@@ -1,4 +1,4 @@
-"""Store evaluation metrics (sb3_rirl.evaluation) and the `rirl evaluate` / `rirl render` commands."""
+"""Store evaluation metrics (sb3_rirl.experiments.evaluation) and the `rirl evaluate` / `rirl render` commands."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ import pytest
 from stable_baselines3 import PPO
 
 import sb3_rirl  # noqa: F401  (registers the store ids)
-from sb3_rirl import cli, evaluation, zoo
-from sb3_rirl.evaluation import EpisodeMetrics
+from sb3_rirl.experiments import cli, evaluation, zoo
+from sb3_rirl.experiments.evaluation import EpisodeMetrics
 
 ENV = "RFIDStoreSmall-v0"
 LIMIT = gym.spec(ENV).max_episode_steps  # the small preset's step limit

@@ -14,7 +14,7 @@ import pytest
 from adversarial_fixtures import TINY_POLICY, TINY_RECURRENT_D, cartpole_demos, cartpole_env
 from stable_baselines3.common import save_util
 
-from sb3_rirl import cli, compare
+from sb3_rirl.experiments import cli, report
 from sb3_rirl.rirl import RIRL
 
 ARGS = ["compare", "--env", "CartPole-v1", "--algos", "ppo", "--seed-list", "0", "1", "--timesteps", "2048",
@@ -23,7 +23,7 @@ ARGS = ["compare", "--env", "CartPole-v1", "--algos", "ppo", "--seed-list", "0",
 
 def test_compare_killed_mid_run_resumes_without_redoing_finished_runs(tmp_path):
     out = tmp_path / "cmp"
-    proc = subprocess.Popen([sys.executable, "-m", "sb3_rirl.cli", *ARGS, "--out", str(out)],
+    proc = subprocess.Popen([sys.executable, "-m", "sb3_rirl.experiments.cli", *ARGS, "--out", str(out)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
     first = out / "runs" / "ppo" / "seed_0" / "done.json"
     second = out / "runs" / "ppo" / "seed_1"
@@ -35,13 +35,13 @@ def test_compare_killed_mid_run_resumes_without_redoing_finished_runs(tmp_path):
     proc.wait()
     finished = first.stat().st_mtime_ns
     assert not (second / "done.json").exists()
-    assert not (out / compare.TABLE).exists()  # no table beside half-done runs
+    assert not (out / report.TABLE).exists()  # no table beside half-done runs
     for path in out.rglob("*.tmp"):
         pytest.fail(f"half-written {path}")
     assert cli.main([*ARGS, "--out", str(out)]) == 0
     assert first.stat().st_mtime_ns == finished  # the finished run was kept as it was
     assert json.loads((second / "done.json").read_text())["spec"]["seed"] == 1
-    assert len(compare._read_rows(out / "runs.csv")) == 2
+    assert len(report.read_rows(out / "runs.csv")) == 2
 
 
 def test_a_save_killed_half_way_keeps_the_previous_file(tmp_path, monkeypatch):

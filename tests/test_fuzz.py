@@ -11,7 +11,7 @@ from adversarial_fixtures import TINY_POLICY, cartpole_demos, cartpole_env
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from sb3_rirl import cli
+from sb3_rirl.experiments import cli
 from sb3_rirl.gail import GAIL
 from sb3_rirl.iadrl import IADRL
 from sb3_rirl.rirl import RIRL

@@ -17,14 +17,14 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.utils import set_random_seed
 from torch import nn
 
-from sb3_rirl.policies import (
+from sb3_rirl.networks.policies import (
     PAPER_POLICY_KWARGS,
     POLICY_ALIASES,
     CnnLstmPolicy,
     MlpLstmPolicy,
     MultiInputLstmPolicy,
 )
-from sb3_rirl.recurrent import (
+from sb3_rirl.networks.recurrent import (
     MaskedRecurrentDictRolloutBuffer,
     MaskedRecurrentRolloutBuffer,
     PaddedRNNStates,

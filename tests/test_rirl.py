@@ -26,7 +26,7 @@ from sb3_rirl.algos import ALGOS
 from sb3_rirl.demos import Demonstrations, record
 from sb3_rirl.gail import GAIL
 from sb3_rirl.iadrl import IADRL
-from sb3_rirl.policies import MlpLstmPolicy, MultiInputLstmPolicy
+from sb3_rirl.networks.policies import MlpLstmPolicy, MultiInputLstmPolicy
 from sb3_rirl.rirl import RIRL
 
 N_STEPS = 16

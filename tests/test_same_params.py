@@ -40,17 +40,33 @@ def _runs() -> dict[str, Any]:
     return {
         "rirl": lambda: RIRL("MlpLstmPolicy", env(), demonstrations=demos, **rirl_kwargs),
         "rirl_bc_dagger": lambda: RIRL(
-            "MlpLstmPolicy", env(), demonstrations=demos, mu=0.5, reward_form="neg_log_1m_d",
-            bc_warm_start={"epochs": 1}, bc_coef=0.5, bc_window_length=8, bc_batch_size=4, dagger=True,
+            "MlpLstmPolicy",
+            env(),
+            demonstrations=demos,
+            mu=0.5,
+            reward_form="neg_log_1m_d",
+            bc_warm_start={"epochs": 1},
+            bc_coef=0.5,
+            bc_window_length=8,
+            bc_batch_size=4,
+            dagger=True,
             **rirl_kwargs,
         ),  # fmt: skip
         "iadrl": lambda: IADRL(
-            "MlpPolicy", env(), demonstrations=demos, policy_kwargs={"net_arch": [16]},
-            discriminator_kwargs={"net_arch": [16], "batch_size": 32}, **COMMON,
+            "MlpPolicy",
+            env(),
+            demonstrations=demos,
+            policy_kwargs={"net_arch": [16]},
+            discriminator_kwargs={"net_arch": [16], "batch_size": 32},
+            **COMMON,
         ),  # fmt: skip
         "gail": lambda: GAIL(
-            "MlpPolicy", env(), demonstrations=demos, policy_kwargs={"net_arch": [16]},
-            discriminator_kwargs={"net_arch": [16], "batch_size": 32}, **COMMON,
+            "MlpPolicy",
+            env(),
+            demonstrations=demos,
+            policy_kwargs={"net_arch": [16]},
+            discriminator_kwargs={"net_arch": [16], "batch_size": 32},
+            **COMMON,
         ),  # fmt: skip
     }
 

@@ -1,4 +1,4 @@
-"""Hyperparameter files and the rl-zoo3 wrappers (sb3_rirl.zoo, sb3_rirl.train, sb3_rirl.enjoy)."""
+"""Hyperparameter files and the rl-zoo3 wrappers (sb3_rirl.experiments.zoo, sb3_rirl.train, sb3_rirl.enjoy)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,8 @@ import numpy as np
 import optuna
 import pytest
 
-from sb3_rirl import enjoy, train, zoo
+from sb3_rirl import enjoy, train
+from sb3_rirl.experiments import zoo
 
 ALGOS = ("ppo", "ppo_lstm", "rirl", "rirl_tuned", "iadrl", "gail")
 STORE_IDS = ("RFIDStoreSmall-v0", "RFIDStoreMedium-v0", "RFIDStore-v0", "RFIDStoreDynamic-v0")
@@ -79,7 +80,7 @@ def test_every_entry_constructs_its_model(algo, env_id):
     if env_id in STORE_IDS:  # the batched store env, monitored
         from stable_baselines3.common.vec_env import VecMonitor
 
-        from sb3_rirl.checks import VecCheckFinite
+        from sb3_rirl.common.checks import VecCheckFinite
         from sb3_rirl.envs import StoreVecEnv
 
         assert isinstance(model.env, VecCheckFinite)  # the non-finite check, then the monitor
@@ -203,17 +204,17 @@ def test_hyperparameter_file_errors(tmp_path):
 
 
 def test_default_conf_is_added_only_when_missing():
-    argv = train.with_default_conf(["--algo", "rirl", "--env", "RFIDStoreSmall-v0"])
+    argv = zoo.with_default_conf(["--algo", "rirl", "--env", "RFIDStoreSmall-v0"])
     assert argv[-2:] == ["-conf", str(zoo.hyperparams_path("rirl"))]
-    assert train.with_default_conf(["--algo=iadrl"])[-1] == str(zoo.hyperparams_path("iadrl"))
-    assert train.with_default_conf([])[-1] == str(zoo.hyperparams_path("ppo"))  # rl-zoo3's default --algo
-    assert train.with_default_conf(["--algo", "rirl", "-conf", "mine.yml"]) == [
+    assert zoo.with_default_conf(["--algo=iadrl"])[-1] == str(zoo.hyperparams_path("iadrl"))
+    assert zoo.with_default_conf([])[-1] == str(zoo.hyperparams_path("ppo"))  # rl-zoo3's default --algo
+    assert zoo.with_default_conf(["--algo", "rirl", "-conf", "mine.yml"]) == [
         "--algo",
         "rirl",
         "-conf",
         "mine.yml",
     ]
-    assert train.with_default_conf(["--algo", "a2c"]) == ["--algo", "a2c"]  # rl-zoo3's own file
+    assert zoo.with_default_conf(["--algo", "a2c"]) == ["--algo", "a2c"]  # rl-zoo3's own file
 
 
 def test_registration_fills_rl_zoo3():
@@ -253,7 +254,7 @@ SMALL = [
 
 
 def test_zoo_train_then_enjoy_end_to_end(tmp_path, monkeypatch, capsys):
-    from sb3_rirl import cli
+    from sb3_rirl.experiments import cli
 
     monkeypatch.chdir(tmp_path)
     # demonstrations recorded with `rirl demos` (delegated to sb3_rirl.demos), given to the YAML as a path
@@ -337,7 +338,9 @@ class _Spy:
 
 def test_twin_expert_acts_from_the_unmasked_state(monkeypatch):
     spy = _Spy()
-    monkeypatch.setattr(zoo, "_load_twin", lambda twin_id, seed: spy)
+    from sb3_rirl.experts import twin
+
+    monkeypatch.setattr(twin, "_load_twin", lambda twin_id, seed: spy)
     from sb3_rirl import demos
     from sb3_rirl.experts import get_expert
 

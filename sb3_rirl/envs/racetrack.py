@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import bisect
 import copy
-from typing import Any
+from typing import Any, Protocol, SupportsFloat, cast
 
 import gymnasium as gym
 import numpy as np
@@ -165,6 +165,20 @@ def ego_features(vehicle: Any, frame: TrackFrame) -> np.ndarray:
     return np.clip(np.asarray(features, dtype=np.float32), -1.0, 1.0)
 
 
+class _HighwayEnv(Protocol):
+    """What the wrappers below read of the highway-env ``AbstractEnv`` they wrap (highway-env is untyped)."""
+
+    config: dict[str, Any]
+    observation_type: Any
+    vehicle: Any
+    road: Any
+
+
+def _highway_base(env: gym.Env) -> _HighwayEnv:
+    """``env.unwrapped``, the highway-env env (gymnasium annotates ``unwrapped`` as a plain ``Env``)."""
+    return cast(_HighwayEnv, env.unwrapped)
+
+
 class VelocityFreeObservation(gym.ObservationWrapper):
     """Lidar distances (speed channel dropped) + :data:`EGO_FEATURES`, flattened to a float32 ``Box``.
 
@@ -173,18 +187,18 @@ class VelocityFreeObservation(gym.ObservationWrapper):
 
     def __init__(self, env: gym.Env) -> None:
         super().__init__(env)
-        obs_config = env.unwrapped.config["observation"]
+        obs_config = _highway_base(env).config["observation"]
         if obs_config.get("type") != "LidarObservation":
             raise ValueError(
                 f"VelocityFreeObservation needs a LidarObservation, got {obs_config.get('type')!r}"
             )
-        self.cells = int(env.unwrapped.observation_type.cells)
+        self.cells = int(_highway_base(env).observation_type.cells)
         size = self.cells + len(EGO_FEATURES)
         self.observation_space = spaces.Box(-1.0, 1.0, shape=(size,), dtype=np.float32)
         self._frames = TrackFrameCache()
 
     def observation(self, observation: np.ndarray) -> np.ndarray:
-        base = self.env.unwrapped
+        base = _highway_base(self.env)
         distances = np.asarray(observation, dtype=np.float32)[:, base.observation_type.DISTANCE]
         ego = ego_features(base.vehicle, self._frames.get(base))
         return np.clip(np.concatenate([distances, ego]), -1.0, 1.0).astype(np.float32)
@@ -205,7 +219,7 @@ class RacetrackEpisode(TimeLimit):
         self.distance = 0.0
 
     def _track_s(self) -> float:
-        base = self.env.unwrapped
+        base = _highway_base(self.env)
         return self._frames.get(base).project_vehicle(base.vehicle)[0]
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
@@ -213,15 +227,15 @@ class RacetrackEpisode(TimeLimit):
         self._s, self.distance = self._track_s(), 0.0
         return obs, self._add_info(info, terminated=False, truncated=False)
 
-    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = super().step(action)
         s = self._track_s()
-        self.distance += self._frames.get(self.env.unwrapped).signed_gap(self._s, s)
+        self.distance += self._frames.get(_highway_base(self.env)).signed_gap(self._s, s)
         self._s = s
         return obs, reward, terminated, truncated, self._add_info(info, terminated, truncated)
 
     def _add_info(self, info: dict[str, Any], terminated: bool, truncated: bool) -> dict[str, Any]:
-        vehicle = self.env.unwrapped.vehicle
+        vehicle = _highway_base(self.env).vehicle
         info["crashed"] = bool(vehicle.crashed)
         info["on_road"] = bool(vehicle.on_road)
         info["distance"] = float(self.distance)
@@ -273,14 +287,11 @@ def make_racetrack_env(
 
 
 def register() -> None:
-    """Register :data:`ENV_ID` with gymnasium and its scripted expert (idempotent, imports nothing heavy)."""
-    from sb3_rirl.experts import register_expert
-
+    """Register :data:`ENV_ID` with gymnasium (idempotent, imports nothing heavy)."""
     if ENV_ID not in gym.registry:
         gym.register(
             ENV_ID, entry_point="sb3_rirl.envs.racetrack:make_racetrack_env", kwargs={"horizon": HORIZON}
         )
-    register_expert(ENV_ID, "sb3_rirl.experts.racetrack:make_racetrack_expert")
 
 
 __all__ = [

@@ -72,11 +72,14 @@ def env_id(env: gym.Env | VecEnv) -> str | None:
     return None if spec is None else spec.id
 
 
-# The scripted RFID store expert (sb3_rirl/experts/store.py), imported on first use.
-register_expert("RFIDStore-v0", "sb3_rirl.experts.store:make_store_expert")
-register_expert("RFIDStoreMedium-v0", "sb3_rirl.experts.store:make_store_expert")
-register_expert("RFIDStoreSmall-v0", "sb3_rirl.experts.store:make_store_expert")
-register_expert("RFIDStoreDynamic-v0", "sb3_rirl.experts.store:make_store_expert")
+# The built-in experts, imported on first use: the scripted RFID store expert (experts/store.py), the
+# racetrack's lane follower (experts/racetrack.py) and PPO on the fully observed twin of rl-zoo3's NoVel
+# ids (experts/twin.py). This is the one place they are registered: the envs never import experts.
+for _store_id in ("RFIDStore-v0", "RFIDStoreMedium-v0", "RFIDStoreSmall-v0", "RFIDStoreDynamic-v0"):
+    register_expert(_store_id, "sb3_rirl.experts.store:make_store_expert")
+register_expert("RacetrackNoVel-v0", "sb3_rirl.experts.racetrack:make_racetrack_expert")
+for _novel_id in ("CartPoleNoVel-v1", "PendulumNoVel-v1"):
+    register_expert(_novel_id, "sb3_rirl.experts.twin:make_twin_expert")
 
 __all__ = [
     "ExpertFactory",

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable
 from typing import Any, Protocol
 
 import gymnasium as gym
@@ -26,7 +26,7 @@ class ScriptedExpert:
     every sub-env, in order).
 
     :param env: a single ``gymnasium.Env`` (any wrappers) or a ``VecEnv``
-    :param controllers: one controller per (sub-)env
+    :param make_controller: builds the controller of one (sub-)env (called once per sub-env)
     :param seed: seed of the action-noise generator (controllers are deterministic)
     :param noise: standard deviation of Gaussian noise added to every action (then clipped to [-1, 1]), for
         deliberately imperfect demonstrations; applied whatever ``deterministic`` says, since it is a
@@ -34,7 +34,7 @@ class ScriptedExpert:
     """
 
     def __init__(
-        self, env: gym.Env | VecEnv, controllers: Sequence[Controller], seed: int | None, noise: float
+        self, env: gym.Env | VecEnv, make_controller: Callable[[], Controller], seed: int | None, noise: float
     ) -> None:
         if not (isinstance(noise, (int, float)) and math.isfinite(noise) and noise >= 0):
             raise ValueError(f"noise must be a finite number >= 0, got {noise!r}")
@@ -44,9 +44,7 @@ class ScriptedExpert:
         self.rng = np.random.default_rng(seed)
         self.is_vec = isinstance(env, VecEnv)
         self.n_envs = env.num_envs if isinstance(env, VecEnv) else 1
-        if len(controllers) != self.n_envs:
-            raise ValueError(f"{len(controllers)} controllers for {self.n_envs} env(s)")
-        self.controllers = list(controllers)
+        self.controllers = [make_controller() for _ in range(self.n_envs)]
 
     def _privileged(self) -> list[Any]:
         """The privileged state of every (sub-)env, in order."""

@@ -175,8 +175,7 @@ class RacetrackExpert(ScriptedExpert):
         noise: float = 0.0,
         params: RacetrackExpertParams | None = None,
     ) -> None:
-        n_envs = env.num_envs if isinstance(env, VecEnv) else 1
-        super().__init__(env, [RacetrackController(params) for _ in range(n_envs)], seed, noise)
+        super().__init__(env, lambda: RacetrackController(params), seed, noise)
         for base in self._privileged():
             if not hasattr(base, "action_type") or not hasattr(base.action_type, "acceleration_range"):
                 raise TypeError(
@@ -185,7 +184,9 @@ class RacetrackExpert(ScriptedExpert):
                 )
 
     def _privileged(self) -> list[Any]:
-        return list(self.env.get_attr("unwrapped")) if self.is_vec else [self.env.unwrapped]
+        if isinstance(self.env, VecEnv):  # i.e. self.is_vec
+            return list(self.env.get_attr("unwrapped"))
+        return [self.env.unwrapped]
 
 
 def make_racetrack_expert(

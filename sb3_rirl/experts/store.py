@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol, cast
 
 import gymnasium as gym
 import numpy as np
@@ -147,6 +147,7 @@ class StoreController:
     def _dwell(self, snap: Snapshot, unread: np.ndarray) -> np.ndarray | None:
         """Stand still while the target's unread tags are in reach; ``None`` when not dwelling."""
         s, p = self.state, self.params
+        assert s.target is not None, "_dwell runs only with a target (set together with the path)"
         tags = np.asarray(snap.tag_xy[s.target])[unread[s.target]]
         robot = np.asarray(snap.robot_xy, dtype=np.float64)[None]
         if not self._in_reach(robot, tags, s.reach + p.dwell_slack, s.near_mode)[0]:
@@ -359,12 +360,15 @@ class StoreExpert(ScriptedExpert):
         noise: float = 0.0,
         params: StoreExpertParams | None = None,
     ) -> None:
-        n_envs = env.num_envs if isinstance(env, VecEnv) else 1
-        super().__init__(env, [StoreController(params) for _ in range(n_envs)], seed, noise)
+        super().__init__(env, lambda: StoreController(params), seed, noise)
         self._snapshots = _snapshot_reader(env)
 
     def _privileged(self) -> list[Snapshot]:
         return self._snapshots()
+
+
+class _SnapshotEnv(Protocol):
+    def snapshot(self) -> Snapshot: ...
 
 
 def _snapshot_reader(env: gym.Env | VecEnv) -> Callable[[], list[Snapshot]]:
@@ -376,7 +380,9 @@ def _snapshot_reader(env: gym.Env | VecEnv) -> Callable[[], list[Snapshot]]:
     base = env.unwrapped
     if not callable(getattr(base, "snapshot", None)):
         raise TypeError(f"{type(base).__name__} has no snapshot(): the store expert needs an RFID store env")
-    return lambda: [base.snapshot()]
+    # checked just above (gymnasium annotates ``unwrapped`` as a plain ``Env``)
+    store = cast(_SnapshotEnv, base)
+    return lambda: [store.snapshot()]
 
 
 def make_store_expert(

@@ -5,7 +5,7 @@
 RFIDStoreSmall-v0: &store
   n_envs: 8
   n_timesteps: !!float 1e6
-  policy: 'sb3_rirl.policies.MlpLstmPolicy'
+  policy: 'sb3_rirl.networks.policies.MlpLstmPolicy'
   normalize: false
   n_steps: 256
   batch_size: 512

@@ -5,7 +5,7 @@
 #   discriminator_kwargs  mapping passed to the discriminator (not eval'd, unlike policy_kwargs)
 #   demonstrations        a path to a saved Demonstrations file, or {expert: scripted, episodes: N}:
 #                         recorded from the expert registered for the env id (sb3_rirl.experts) at the
-#                         first learn(). sb3_rirl.zoo translates the mapping into
+#                         first learn(). sb3_rirl.experiments.zoo translates the mapping into
 #                         demonstrations=None, n_demo_episodes=N before the model is built.
 # Basic settings are those of ppo_lstm.yml (fair comparison; checked by tests/test_zoo.py).
 
@@ -43,7 +43,7 @@ RFIDStore-v0:
 
 # NoVel ids: rl-zoo3's tuned ppo_lstm entries plus the adversarial keys. Demonstrations come from an
 # SB3 PPO expert trained on the fully observed twin (CartPole-v1 / Pendulum-v1) that acts from the
-# unmasked state while the recorded observations keep the velocity mask; sb3_rirl.zoo registers it as
+# unmasked state while the recorded observations keep the velocity mask; sb3_rirl.experiments.zoo registers it as
 # the expert of the NoVel id (trained once with rl-zoo3's ppo.yml settings, then cached).
 PendulumNoVel-v1:
   normalize: true

@@ -2,7 +2,7 @@
 # the paper's LSTM PPO + LSTM discriminator, with a balanced imitation reward and the BC auxiliary loss.
 # Everything but the adversarial and BC keys is rirl.yml's (checked by tests/test_zoo.py), so
 # `rirl compare --algos rirl rirl_tuned` sets the paper-faithful configuration against this one.
-# Keys as in rirl.yml, plus the BC options of sb3_rirl.behavior_cloning:
+# Keys as in rirl.yml, plus the BC options of sb3_rirl.cloning:
 #   bc_coef         BC's Adam runs at bc_coef x the PPO learning rate after every PPO update (0 = off)
 #   bc_n_updates    BC steps per PPO update, each on bc_batch_size demonstration windows
 # The NoVel and racetrack entries are rirl.yml's: the tuning was done on the store only.
@@ -44,7 +44,7 @@ RFIDStore-v0:
 
 # NoVel ids: rl-zoo3's tuned ppo_lstm entries plus the adversarial keys. Demonstrations come from an
 # SB3 PPO expert trained on the fully observed twin (CartPole-v1 / Pendulum-v1) that acts from the
-# unmasked state while the recorded observations keep the velocity mask; sb3_rirl.zoo registers it as
+# unmasked state while the recorded observations keep the velocity mask; sb3_rirl.experiments.zoo registers it as
 # the expert of the NoVel id (trained once with rl-zoo3's ppo.yml settings, then cached).
 PendulumNoVel-v1:
   normalize: true

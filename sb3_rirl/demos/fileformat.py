@@ -15,7 +15,7 @@ import json
 import os
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -42,7 +42,9 @@ def save_npz(
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as fh:
-            np.savez_compressed(fh, header=_json_array(header), metadata=_json_array(metadata), **arrays)
+            # cast: numpy's stub also types the ``**kwds`` against ``allow_pickle: bool``
+            named = cast(dict[str, Any], arrays)
+            np.savez_compressed(fh, header=_json_array(header), metadata=_json_array(metadata), **named)
             fh.flush()
             os.fsync(fh.fileno())
         umask = os.umask(0)

@@ -21,13 +21,8 @@ Command line: ``python -m sb3_rirl.demos --env RFIDStoreSmall-v0 --episodes 20 -
 
 from __future__ import annotations
 
-from sb3_rirl.demos_core import Demonstrations, Observations
-from sb3_rirl.demos_record import record
-from sb3_rirl.demos_spaces import describe_space, to_jsonable
+from sb3_rirl.demos.dataset import Demonstrations, Observations
+from sb3_rirl.demos.record import record
+from sb3_rirl.demos.spaces import describe_space, to_jsonable
 
 __all__ = ["Demonstrations", "Observations", "describe_space", "record", "to_jsonable"]
-
-if __name__ == "__main__":  # pragma: no cover - `python -m sb3_rirl.demos`
-    from sb3_rirl.demos_cli import main
-
-    raise SystemExit(main())

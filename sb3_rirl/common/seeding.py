@@ -9,7 +9,7 @@ from contextlib import contextmanager
 import numpy as np
 import torch as th
 
-__all__ = ["global_rng_preserved"]
+__all__ = ["derive_seed", "global_rng_preserved"]
 
 
 @contextmanager
@@ -22,3 +22,11 @@ def global_rng_preserved() -> Iterator[None]:
     finally:
         random.setstate(py_state)
         np.random.set_state(np_state)  # noqa: NPY002
+
+
+def derive_seed(seed: int | None, tag: int, stream: int) -> int:
+    """A 32-bit seed for the random stream ``stream`` of the component ``tag``, derived from the model's
+    ``seed`` (``None``: fresh entropy). Each component (discriminator, behaviour cloning) has its own tag,
+    so its streams never overlap the others' or the host algorithm's."""
+    entropy = None if seed is None else [int(seed) % 2**32, tag, stream]
+    return int(np.random.SeedSequence(entropy).generate_state(1)[0])

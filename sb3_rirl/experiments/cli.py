@@ -1,4 +1,4 @@
-"""The ``rirl`` command line: demos, train, enjoy, evaluate, render, compare, plot.
+"""The ``rirl`` command line: demos, train, enjoy, evaluate, render, compare, plot, export.
 
 ``rirl demos|train|enjoy ...`` hand their arguments to ``python -m sb3_rirl.demos`` and rl-zoo3's
 train/enjoy (``rirl train --help`` shows rl-zoo3's flags); the others are defined here.
@@ -12,7 +12,8 @@ import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+
+from sb3_rirl.experiments.args import POSITIVE, SEED, add_env_kwargs, check_out_folder, int_at_least
 
 DELEGATED = {
     "demos": "record demonstrations (python -m sb3_rirl.demos)",
@@ -23,7 +24,7 @@ DELEGATED = {
 
 def _delegate(command: str, argv: list[str]) -> int:
     if command == "demos":
-        from sb3_rirl import demos_cli
+        from sb3_rirl.experiments import demos_cli
 
         saved = sys.argv
         sys.argv = ["rirl demos", *argv]
@@ -32,7 +33,7 @@ def _delegate(command: str, argv: list[str]) -> int:
         finally:
             sys.argv = saved
         return int(result or 0)
-    from sb3_rirl.train import run_zoo
+    from sb3_rirl.experiments.zoo import run_zoo
 
     try:
         run_zoo(command, argv, prog=f"rirl {command}")
@@ -45,26 +46,6 @@ def _delegate(command: str, argv: list[str]) -> int:
         )
         return 2
     return 0
-
-
-def _int_at_least(minimum: int) -> Any:
-    """An argparse ``type``: an integer >= ``minimum`` (a clear error otherwise, before anything runs)."""
-
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-        if value < minimum:
-            raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {value}")
-        return value
-
-    parse.__name__ = "positive integer" if minimum == 1 else f"integer >= {minimum}"
-    return parse
-
-
-POSITIVE = _int_at_least(1)
-SEED = _int_at_least(0)  # gymnasium refuses negative seeds
 
 
 def _modes(args: argparse.Namespace) -> tuple[str, ...]:
@@ -87,47 +68,6 @@ def _add_mode(parser: argparse.ArgumentParser, default: str) -> None:
     parser.set_defaults(mode=default)
 
 
-def _env_kwargs_action() -> type[argparse.Action]:
-    from rl_zoo3.utils import StoreDict
-
-    class EnvKwargsAction(StoreDict):
-        """``--env-kwargs``: rl-zoo3's ``k:v`` pairs (its ``StoreDict``) or one JSON object; bad values are a
-        one-line argparse error."""
-
-        def __call__(
-            self, parser: Any, namespace: Any, values: Any, option_string: str | None = None
-        ) -> None:
-            values = [values] if isinstance(values, str) else list(values)
-            if len(values) == 1 and values[0].lstrip().startswith("{"):
-                try:
-                    parsed = json.loads(values[0])
-                except json.JSONDecodeError as exc:
-                    parser.error(f"{option_string}: not a valid JSON object: {exc}")
-                if not isinstance(parsed, dict):
-                    parser.error(f"{option_string}: expected a JSON object")
-                setattr(namespace, self.dest, parsed)
-                return
-            bad = [item for item in values if ":" not in item or item.startswith(":")]
-            if bad:
-                parser.error(f"{option_string}: expected key:value pairs or a JSON object, got {bad[0]!r}")
-            try:
-                super().__call__(parser, namespace, values, option_string)
-            except Exception as exc:  # noqa: BLE001  (StoreDict evaluates the values)
-                parser.error(f"{option_string}: cannot read {' '.join(values)!r}: {exc}")
-
-    return EnvKwargsAction
-
-
-def add_env_kwargs(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--env-kwargs",
-        nargs="+",
-        action=_env_kwargs_action(),
-        default=None,
-        help="env constructor overrides: k:v pairs (rl-zoo3 style) or one JSON object",
-    )
-
-
 def build_parser() -> argparse.ArgumentParser:
     from rl_zoo3.utils import StoreDict
 
@@ -137,7 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
         + "; ".join(f"`rirl {k}`: {v}" for k, v in DELEGATED.items()),
     )
     sub = parser.add_subparsers(
-        dest="command", required=True, metavar="{demos,train,enjoy,evaluate,render,compare,plot}"
+        dest="command", required=True, metavar="{demos,train,enjoy,evaluate,render,compare,plot,export}"
     )
     for name, text in DELEGATED.items():
         sub.add_parser(name, help=text, add_help=False)
@@ -188,7 +128,7 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--n-eval-envs", type=POSITIVE, default=8)
     cp.add_argument(
         "--eval-freq",
-        type=_int_at_least(0),
+        type=int_at_least(0),
         default=0,
         help="learning curves: evaluate every N env steps during training (0: off); curves.csv, fig_curves.png",
     )
@@ -213,11 +153,17 @@ def build_parser() -> argparse.ArgumentParser:
 
     pl = sub.add_parser("plot", help="redraw Figs 6-8 and the table from a comparison's CSVs")
     pl.add_argument("folder")
+
+    from sb3_rirl.experiments import export
+
+    export.build_parser(
+        sub.add_parser("export", help="the deterministic recurrent actor as ONNX (onnxruntime)")
+    )
     return parser
 
 
 def _load(model: str, env_id: str, algo: str | None):
-    from sb3_rirl import evaluation
+    from sb3_rirl.experiments import evaluation
 
     if model == "expert":
         return None, None
@@ -225,7 +171,7 @@ def _load(model: str, env_id: str, algo: str | None):
 
 
 def _evaluate(args: argparse.Namespace) -> int:
-    from sb3_rirl import evaluation
+    from sb3_rirl.experiments import evaluation
 
     check_out_folder(None if args.out is None else os.path.join(args.out, "summary.json"))
     model, normalize = _load(args.model, args.env, args.algo)
@@ -258,19 +204,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
-def check_out_folder(path: str | None) -> None:
-    """Refuse an output path under a file before any work is done."""
-    if path is None:
-        return
-    for parent in Path(path).absolute().parents:
-        if parent.exists():
-            if not parent.is_dir():
-                raise ValueError(f"cannot write {path}: {parent} is a file, not a folder")
-            return
-
-
 def _render(args: argparse.Namespace) -> int:
-    from sb3_rirl import evaluation
+    from sb3_rirl.experiments import evaluation
 
     if os.environ.get("SDL_VIDEODRIVER") == "dummy":  # highway-env's viewer draws nothing under it
         os.environ["SDL_VIDEODRIVER"] = "offscreen"
@@ -288,7 +223,7 @@ def _render(args: argparse.Namespace) -> int:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    from sb3_rirl import compare
+    from sb3_rirl.experiments import compare, report
 
     paths = compare.compare(
         args.env,
@@ -309,18 +244,24 @@ def _compare(args: argparse.Namespace) -> int:
         eval_freq=args.eval_freq,
         curve_episodes=args.curve_episodes,
     )
-    print(Path(paths[compare.TABLE]).read_text())
+    print(Path(paths[report.TABLE]).read_text())
     for name, path in paths.items():
         print(f"{name}: {path}")
     return 0
 
 
 def _plot(args: argparse.Namespace) -> int:
-    from sb3_rirl import compare
+    from sb3_rirl.experiments import report
 
-    for name, path in compare.plot(args.folder).items():
+    for name, path in report.plot(args.folder).items():
         print(f"{name}: {path}")
     return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    from sb3_rirl.experiments import export
+
+    return export.run(args)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -334,10 +275,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _delegate(argv[0], argv[1:])
     args = build_parser().parse_args(argv)
     try:
-        return {"evaluate": _evaluate, "render": _render, "compare": _compare, "plot": _plot}[args.command](
-            args
-        )
-    except (ValueError, FileNotFoundError) as err:
+        commands = {
+            "evaluate": _evaluate,
+            "render": _render,
+            "compare": _compare,
+            "plot": _plot,
+            "export": _export,
+        }
+        return commands[args.command](args)
+    except (ValueError, FileNotFoundError, ImportError) as err:
         print(f"rirl {args.command}: error: {err}", file=sys.stderr)
         return 2
 

@@ -19,7 +19,7 @@ batched input projection, ~1e-7).
 
 Training minibatches are padded to ``n_seq * max_len`` steps. :func:`use_padding_mask` swaps a
 RecurrentPPO's buffer for one whose minibatches are identical but whose LSTM states carry the padding mask
-(:class:`PaddedRNNStates`); the policies of :mod:`sb3_rirl.policies` then run their MLP heads on the real
+(:class:`PaddedRNNStates`); the policies of :mod:`sb3_rirl.networks.policies` then run their MLP heads on the real
 steps only, which RecurrentPPO's masked losses cannot tell apart.
 """
 
@@ -142,7 +142,7 @@ class MaskedRecurrentDictRolloutBuffer(_PaddingMaskMixin, RecurrentDictRolloutBu
 def use_padding_mask(model: RecurrentPPO) -> None:
     """Swap ``model.rollout_buffer`` for its masked variant (same sizes, same minibatches, same RNG use).
 
-    With the policies of :mod:`sb3_rirl.policies`, ``evaluate_actions`` then runs the MLP heads on the real
+    With the policies of :mod:`sb3_rirl.networks.policies`, ``evaluate_actions`` then runs the MLP heads on the real
     steps only instead of on every padded step; other policies ignore the mask. Call it after
     ``_setup_model`` (which ``load`` runs again), e.g. at the end of an algorithm's ``_setup_model``.
     """

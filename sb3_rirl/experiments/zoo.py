@@ -1,4 +1,4 @@
-"""rl-zoo3 integration: our algorithms in its ``ALGOS``, optuna samplers, YAML translation, twin experts.
+"""rl-zoo3 integration: our algorithms in its ``ALGOS``, optuna samplers, YAML translation, entry points.
 
 rl-zoo3 builds its ``--algo`` choices from ``rl_zoo3.utils.ALGOS`` when ``train()``/``enjoy()`` is called,
 before ``--gym-packages`` is imported, so a plain ``python -m rl_zoo3.train --algo rirl`` cannot work;
@@ -13,29 +13,31 @@ keys as written.
 
 from __future__ import annotations
 
-import copy
+import argparse
 import functools
 import inspect
 import os
+import shutil
+import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import gymnasium as gym
-import numpy as np
-import yaml
-from stable_baselines3.common.base_class import BaseAlgorithm
+from sb3_rirl.algos import ADVERSARIAL_ALGOS, ALGOS, get_algo
+from sb3_rirl.hyperparams import hyperparams_path, load_hyperparams, read_hyperparams_file
 
-HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
+if TYPE_CHECKING:
+    from rl_zoo3.exp_manager import ExperimentManager as ZooExperimentManager
 
 
 def _adversarial_keys() -> tuple[str, ...]:
     """The constructor arguments the adversarial core (and its BC options) add to PPO / RecurrentPPO,
     read off the mixins' signatures so that a new option needs no change here."""
-    from sb3_rirl.gail_recurrent import AdversarialMixin
+    from sb3_rirl.cloning import ImitationMixin
 
     return tuple(
         p.name
-        for cls in AdversarialMixin.__mro__
+        for cls in ImitationMixin.__mro__
         if "__init__" in vars(cls) and cls is not object
         for p in inspect.signature(vars(cls)["__init__"]).parameters.values()
         if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)
@@ -48,81 +50,6 @@ def _adversarial_keys() -> tuple[str, ...]:
 ADVERSARIAL_KEYS = _adversarial_keys()
 #: ``demonstrations: {expert: NAME, episodes: N}`` names meaning "the expert registered for the env id"
 REGISTERED_EXPERT_NAMES = ("scripted", "registered")
-#: NoVel id -> fully observed twin (rl-zoo3's MaskVelocityWrapper ids we provide experts for)
-NOVEL_TWINS = {"CartPoleNoVel-v1": "CartPole-v1", "PendulumNoVel-v1": "Pendulum-v1"}
-
-
-def local_algos() -> dict[str, type[BaseAlgorithm]]:
-    """Our algorithm registry: ``sb3_rirl.algos.ALGOS`` (rirl, iadrl, gail, ppo, ppo_lstm).
-
-    Falls back to the two SB3 baselines while the adversarial algorithms are not importable.
-    """
-    try:
-        from sb3_rirl.algos import ALGOS
-    except ImportError:
-        from sb3_contrib import RecurrentPPO
-        from stable_baselines3 import PPO
-
-        return {"ppo": PPO, "ppo_lstm": RecurrentPPO}
-    return dict(ALGOS)
-
-
-def _adversarial_algos() -> tuple[str, ...]:
-    from sb3_rirl.gail_recurrent import AdversarialMixin
-
-    return tuple(name for name, cls in local_algos().items() if issubclass(cls, AdversarialMixin))
-
-
-#: algorithms that take demonstrations and the adversarial keys (the registry's adversarial classes)
-ADVERSARIAL_ALGOS = _adversarial_algos()
-
-
-def get_algo(name: str) -> type[BaseAlgorithm]:
-    """The algorithm class called ``name``, with a clear error for unknown names."""
-    algos = local_algos()
-    if name not in algos:
-        raise ValueError(f"unknown algorithm {name!r}; known: {', '.join(sorted(algos))}")
-    return algos[name]
-
-
-def hyperparams_path(algo: str) -> Path:
-    """The packaged hyperparameter file of ``algo`` (``sb3_rirl/hyperparams/<algo>.yml``)."""
-    path = HYPERPARAMS_DIR / f"{algo}.yml"
-    if not path.is_file():
-        known = sorted(p.stem for p in HYPERPARAMS_DIR.glob("*.yml"))
-        raise ValueError(f"no packaged hyperparameters for algorithm {algo!r}; known: {', '.join(known)}")
-    return path
-
-
-def read_hyperparams_file(path: str | os.PathLike) -> dict[str, dict[str, Any]]:
-    """Load an rl-zoo3 YAML file: ``{env_id: {key: value}}``, with clear errors when it is malformed."""
-    path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as err:
-        raise ValueError(f"malformed YAML in {path}: {err}") from err
-    if not isinstance(data, dict) or not all(isinstance(v, dict) for v in data.values()):
-        raise ValueError(
-            f"malformed hyperparameter file {path}: expected a mapping of env id -> mapping of settings"
-        )
-    for env_id, entry in data.items():
-        if "n_timesteps" not in entry:
-            raise ValueError(f"malformed hyperparameter file {path}: entry {env_id!r} has no n_timesteps")
-    return data
-
-
-def load_hyperparams(algo: str, env_id: str, path: str | os.PathLike | None = None) -> dict[str, Any]:
-    """The (unprocessed) entry for ``env_id`` in ``path`` (default: our packaged file for ``algo``).
-
-    Lookup is rl-zoo3's: the env id, else ``default``.
-    """
-    path = Path(path) if path is not None else hyperparams_path(algo)
-    data = read_hyperparams_file(path)
-    if env_id in data:
-        return copy.deepcopy(data[env_id])
-    if "default" in data:
-        return copy.deepcopy(data["default"])
-    raise ValueError(f"no hyperparameters for {algo} on {env_id!r} in {path}; entries: {', '.join(data)}")
 
 
 def translate_adversarial(algo: str, hyperparams: dict[str, Any]) -> dict[str, Any]:
@@ -137,7 +64,7 @@ def translate_adversarial(algo: str, hyperparams: dict[str, Any]) -> dict[str, A
     hyperparams = dict(hyperparams)
     if algo not in ADVERSARIAL_ALGOS:
         extra = [k for k in ADVERSARIAL_KEYS if k in hyperparams]
-        if extra and algo in local_algos():
+        if extra and algo in ALGOS:
             raise ValueError(
                 f"{algo} takes no adversarial settings, remove {', '.join(extra)} from its hyperparameters"
             )
@@ -181,7 +108,7 @@ def translate_adversarial(algo: str, hyperparams: dict[str, Any]) -> dict[str, A
     return hyperparams
 
 
-def _zoo_exp_manager() -> type:
+def _zoo_exp_manager() -> type[ZooExperimentManager]:
     from rl_zoo3.exp_manager import ExperimentManager as ZooExperimentManager
 
     class ExperimentManager(ZooExperimentManager):
@@ -194,28 +121,28 @@ def _zoo_exp_manager() -> type:
 
         fast_store_envs = True
 
-        def read_hyperparameters(self):  # type: ignore[override]
+        def read_hyperparameters(self):
             if self.config.endswith((".yml", ".yaml")):
                 read_hyperparams_file(self.config)  # malformed files get an error naming the problem
             return super().read_hyperparameters()
 
-        def _preprocess_hyperparams(self, hyperparams: dict[str, Any]):  # type: ignore[override]
+        def _preprocess_hyperparams(self, hyperparams: dict[str, Any]):
             return super()._preprocess_hyperparams(translate_adversarial(self.algo, hyperparams))
 
-        def _maybe_normalize(self, env: Any, eval_env: bool) -> Any:  # type: ignore[override]
+        def _maybe_normalize(self, env: Any, eval_env: bool) -> Any:
             # non-finite observations/rewards/actions fail where they enter, naming the env index and step
-            from sb3_rirl.checks import VecCheckFinite
+            from sb3_rirl.common.checks import VecCheckFinite
 
             return super()._maybe_normalize(VecCheckFinite(env), eval_env)
 
-        def save_trained_model(self, model: Any) -> None:  # type: ignore[override]
-            from sb3_rirl.checks import check_finite_parameters
+        def save_trained_model(self, model: Any) -> None:
+            from sb3_rirl.common.checks import check_finite_parameters
 
             check_finite_parameters(model)  # a NaN model never replaces a good file
             super().save_trained_model(model)
 
-        def create_envs(self, n_envs: int, eval_env: bool = False, no_log: bool = False):  # type: ignore[override]
-            from stable_baselines3.common.vec_env import DummyVecEnv, VecFrameStack, VecMonitor
+        def create_envs(self, n_envs: int, eval_env: bool = False, no_log: bool = False):
+            from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecFrameStack, VecMonitor
 
             from sb3_rirl.envs import ENV_IDS, make_store_vec_env
 
@@ -228,7 +155,7 @@ def _zoo_exp_manager() -> type:
             ):
                 return super().create_envs(n_envs, eval_env, no_log)
             kwargs = self.eval_env_kwargs if eval_env else self.env_kwargs
-            env = make_store_vec_env(env_id, n_envs=n_envs, seed=self.seed, **kwargs)
+            env: VecEnv = make_store_vec_env(env_id, n_envs=n_envs, seed=self.seed, **kwargs)
             log_dir = None if eval_env or no_log else self.save_path
             if log_dir is not None:
                 os.makedirs(log_dir, exist_ok=True)
@@ -261,10 +188,10 @@ def _adversarial_sampler(base: str, sample_mu: bool):
     return sample
 
 
-def _adversarial_converter(sampled: dict[str, Any]) -> dict[str, Any]:
+def _adversarial_converter(sampled_params: dict[str, Any]) -> dict[str, Any]:
     from rl_zoo3.hyperparams_opt import convert_onpolicy_params
 
-    return convert_onpolicy_params(sampled)  # mu / reward_form pass through unchanged
+    return convert_onpolicy_params(sampled_params)  # mu / reward_form pass through unchanged
 
 
 _SAMPLER_BASE = {
@@ -275,119 +202,13 @@ _SAMPLER_BASE = {
 }
 
 
-# -------------------------------------------------------------------------------------- NoVel twin experts
-def cache_dir() -> Path:
-    """Where trained twin experts are kept: ``$SB3_RIRL_CACHE`` or ``~/.cache/sb3_rirl``."""
-    return Path(os.environ.get("SB3_RIRL_CACHE", Path.home() / ".cache" / "sb3_rirl"))
-
-
-def _full_observation(env: gym.Env) -> np.ndarray:
-    """The unmasked observation of a CartPole / Pendulum env (read from the unwrapped state)."""
-    base = env.unwrapped
-    name = type(base).__name__
-    if name == "CartPoleEnv":
-        return np.asarray(base.state, dtype=np.float32)
-    if name == "PendulumEnv":
-        return np.asarray(base._get_obs(), dtype=np.float32)
-    raise NotImplementedError(f"no full-state reader for {name}")
-
-
-def twin_expert_path(twin_id: str, seed: int = 0) -> Path:
-    return cache_dir() / "experts" / f"ppo-{twin_id}-seed{seed}.zip"
-
-
-def train_twin_expert(
-    twin_id: str, seed: int = 0, n_timesteps: int | None = None, path: Path | None = None
-) -> Path:
-    """Train PPO on the fully observed ``twin_id`` with our ppo.yml entry (rl-zoo3's tuned one); save it."""
-    from rl_zoo3.exp_manager import ExperimentManager as ZooExperimentManager
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.env_util import make_vec_env
-
-    hp = load_hyperparams("ppo", twin_id)
-    if hp.pop("normalize", False):
-        raise ValueError(f"the {twin_id} expert entry must not use normalize (the expert reads raw states)")
-    path = path or twin_expert_path(twin_id, seed)
-    env = make_vec_env(twin_id, n_envs=hp.pop("n_envs", 1), seed=seed)
-    steps = int(n_timesteps or hp["n_timesteps"])
-    del hp["n_timesteps"]
-    model = PPO(env=env, seed=seed, verbose=0, **ZooExperimentManager._preprocess_schedules(hp))
-    model.learn(steps)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    model.save(path)
-    env.close()
-    return path
-
-
-class TwinExpert:
-    """An SB3 model trained on the fully observed twin, acting in the NoVel env from its unmasked state.
-
-    The expert contract of :mod:`sb3_rirl.experts`: ``predict`` with SB3's signature, bound to ``env``
-    (a single env or a ``DummyVecEnv``); the observations passed in (masked, maybe normalised) are ignored.
-    """
-
-    def __init__(self, env: Any, model: BaseAlgorithm, seed: int | None = None, noise: float = 0.0) -> None:
-        self.env, self.model, self.noise = env, model, noise
-        self.rng = np.random.default_rng(seed)
-
-    def _envs(self) -> list[gym.Env]:
-        from stable_baselines3.common.vec_env import VecEnv
-
-        if isinstance(self.env, VecEnv):
-            return list(self.env.get_attr("unwrapped"))
-        return [self.env]
-
-    def predict(
-        self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
-    ):
-        envs = self._envs()
-        full = np.stack([_full_observation(e) for e in envs])
-        actions, _ = self.model.predict(full, deterministic=deterministic)
-        if self.noise > 0:
-            space = self.model.action_space
-            if isinstance(space, gym.spaces.Discrete):
-                flip = self.rng.random(len(actions)) < self.noise
-                actions = np.where(flip, self.rng.integers(space.n, size=len(actions)), actions)
-            else:
-                actions = np.clip(
-                    actions + self.noise * self.rng.standard_normal(actions.shape), space.low, space.high
-                )
-        from stable_baselines3.common.vec_env import VecEnv
-
-        return (actions if isinstance(self.env, VecEnv) else actions[0]), state
-
-
-@functools.cache
-def _load_twin(twin_id: str, seed: int) -> BaseAlgorithm:
-    from stable_baselines3 import PPO
-
-    path = twin_expert_path(twin_id, seed)
-    if not path.is_file():
-        train_twin_expert(twin_id, seed=seed, path=path)
-    return PPO.load(path, device="cpu")
-
-
-def twin_expert_factory(novel_id: str):
-    """Expert factory for a NoVel id: PPO on its twin (trained on first use, cached under :func:`cache_dir`)."""
-    twin_id = NOVEL_TWINS[novel_id]
-
-    def factory(env: Any, seed: int | None = None, noise: float = 0.0) -> TwinExpert:
-        return TwinExpert(env, _load_twin(twin_id, 0), seed=seed, noise=noise)
-
-    return factory
-
-
 # ------------------------------------------------------------------------------------------- registration
 def register_envs() -> None:
-    """Register rl-zoo3's NoVel ids, our store ids and the NoVel twin experts (idempotent)."""
+    """Register rl-zoo3's NoVel ids and our store and racetrack ids with gymnasium (idempotent); their
+    experts are registered by :mod:`sb3_rirl.experts` itself."""
     import rl_zoo3.import_envs  # noqa: F401  (registers the NoVel ids)
 
     import sb3_rirl  # noqa: F401  (registers the store ids)
-    from sb3_rirl.experts import get_expert, register_expert
-
-    for novel_id in NOVEL_TWINS:
-        if get_expert(novel_id) is None:
-            register_expert(novel_id, twin_expert_factory(novel_id))
 
 
 def register() -> None:
@@ -401,29 +222,107 @@ def register() -> None:
     from rl_zoo3 import hyperparams_opt, utils
 
     register_envs()
-    for name, cls in local_algos().items():
+    for name, cls in ALGOS.items():
         if name not in utils.ALGOS or name in ADVERSARIAL_ALGOS:
             utils.ALGOS[name] = cls
     for name, (base, sample_mu) in _SAMPLER_BASE.items():
         if name in utils.ALGOS:
             hyperparams_opt.HYPERPARAMS_SAMPLER[name] = _adversarial_sampler(base, sample_mu)
             hyperparams_opt.HYPERPARAMS_CONVERTER[name] = _adversarial_converter
-    rl_zoo3.train.ExperimentManager = experiment_manager_class()
+    # mypy forbids assigning to a class name; replacing rl-zoo3's class in its train module is the point
+    rl_zoo3.train.ExperimentManager = experiment_manager_class()  # type: ignore[misc]
+
+
+# ------------------------------------------------------------------------------- train / enjoy entry
+CONF_FLAGS = ("-conf", "--conf-file")
+
+
+def with_default_conf(argv: Sequence[str], default_algo: str = "ppo") -> list[str]:
+    """``argv`` plus ``-conf <our yml>`` for its ``--algo`` when it has no ``-conf`` and we ship one."""
+    argv = list(argv)
+    if any(a in CONF_FLAGS or a.startswith("--conf-file=") for a in argv):
+        return argv
+    parser = argparse.ArgumentParser(add_help=False)
+    parser.add_argument("--algo", default=default_algo)
+    known, _ = parser.parse_known_args(argv)
+    try:
+        path = hyperparams_path(known.algo)
+    except ValueError:
+        return argv  # an rl-zoo3 algorithm we ship nothing for: rl-zoo3's own default file
+    return [*argv, "-conf", str(path)]
+
+
+def check_budget(argv: Sequence[str]) -> None:
+    """Refuse ``-n``/``--n-timesteps`` <= 0, which rl-zoo3 silently replaces with the YAML's budget."""
+    parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+    parser.add_argument("-n", "--n-timesteps", type=int, default=None)
+    known, _ = parser.parse_known_args(list(argv))
+    if known.n_timesteps is not None and known.n_timesteps <= 0:
+        print(
+            f"rirl train: error: -n/--n-timesteps must be positive, got {known.n_timesteps} "
+            "(omit it to train the YAML's n_timesteps)",
+            file=sys.stderr,
+        )
+        raise SystemExit(2)
+
+
+def _log_folder(argv: Sequence[str]) -> Path:
+    parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+    parser.add_argument("-f", "--log-folder", default="logs")
+    return Path(parser.parse_known_args(list(argv))[0].log_folder)
+
+
+def _folders(root: Path) -> set[Path]:
+    return {p for p in root.rglob("*") if p.is_dir()} | ({root} if root.is_dir() else set())
+
+
+def _holds_nothing(folder: Path) -> bool:
+    """No model, and no CSV with a data row (Monitor files of a run that never finished an episode)."""
+    for path in folder.rglob("*"):
+        if path.suffix == ".zip" or (path.suffix == ".csv" and len(path.read_text().splitlines()) > 2):
+            return False
+    return True
+
+
+def run_zoo(entry: str, argv: Sequence[str] | None = None, prog: str | None = None) -> None:
+    """Run ``rl_zoo3.<entry>.<entry>()`` on ``argv`` (default ``sys.argv[1:]``) after :func:`register`.
+
+    For ``train``, ``-conf`` defaults to our packaged file (:func:`with_default_conf`).
+    """
+    import importlib
+
+    register()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    module = importlib.import_module(f"rl_zoo3.{entry}")
+    saved = sys.argv
+    if entry == "train":
+        check_budget(argv)
+        argv = with_default_conf(argv)
+    sys.argv = [prog or f"python -m sb3_rirl.{entry}", *argv]
+    before = _folders(_log_folder(argv)) if entry == "train" else set()
+    try:
+        getattr(module, entry)()
+    except BaseException:
+        if entry == "train":  # a failed attempt leaves no run folders without content behind
+            for folder in sorted(_folders(_log_folder(argv)) - before, key=lambda p: -len(p.parts)):
+                if folder.is_dir() and _holds_nothing(folder):
+                    shutil.rmtree(folder)
+        raise
+    finally:
+        sys.argv = saved
 
 
 __all__ = [
     "ADVERSARIAL_ALGOS",
-    "NOVEL_TWINS",
-    "TwinExpert",
     "get_algo",
     "hyperparams_path",
     "load_hyperparams",
-    "local_algos",
     "read_hyperparams_file",
     "experiment_manager_class",
     "register",
     "register_envs",
-    "train_twin_expert",
+    "run_zoo",
+    "with_default_conf",
+    "check_budget",
     "translate_adversarial",
-    "twin_expert_factory",
 ]

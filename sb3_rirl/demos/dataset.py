@@ -13,10 +13,11 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_rirl import demos_io
-from sb3_rirl.demos_spaces import data_mismatches, describe_space, space_mismatches
+from sb3_rirl.common.utils import Observations, map_obs
+from sb3_rirl.demos import fileformat
+from sb3_rirl.demos.windows import sample_windows
+from sb3_rirl.demos.spaces import data_mismatches, describe_space, space_mismatches
 
-Observations = np.ndarray | dict[str, np.ndarray]
 
 _NUMERIC_KINDS = "biuf"  # bool, signed / unsigned integer, float
 _IMITATION_HINT = (
@@ -57,10 +58,6 @@ def _as_observations(value: Any, name: str) -> Observations:
 def _obs_items(obs: Observations, name: str) -> list[tuple[str, np.ndarray]]:
     """``(label, array)`` pairs, dict keys in sorted order."""
     return [(f"{name}[{k!r}]", obs[k]) for k in sorted(obs)] if isinstance(obs, dict) else [(name, obs)]
-
-
-def _map_obs(obs: Observations, fn: Callable[[np.ndarray], np.ndarray]) -> Observations:
-    return {k: fn(v) for k, v in obs.items()} if isinstance(obs, dict) else fn(obs)
 
 
 def _check_rows(obs: Observations, rows: int, name: str, per: str) -> None:
@@ -216,7 +213,7 @@ class Demonstrations:
             return json.loads(json.dumps(meta, allow_nan=False))
         except (TypeError, ValueError) as exc:
             raise ValueError(
-                f"metadata must be JSON-serialisable (use sb3_rirl.demos_spaces.to_jsonable): {exc}"
+                f"metadata must be JSON-serialisable (use sb3_rirl.demos.spaces.to_jsonable): {exc}"
             ) from exc
 
     # ------------------------------------------------------------------ basic views
@@ -309,11 +306,10 @@ class Demonstrations:
     ) -> tuple[Observations, np.ndarray, np.ndarray]:
         """``n`` random windows of ``length`` consecutive steps, each inside one episode.
 
-        Sampling: each window's first step is drawn uniformly from all ``len(self)`` steps (so episodes are
-        weighted by their length), independently with replacement, using ``rng.integers`` only (the same
-        generator state gives the same windows). A window runs to ``length`` steps or to its episode's end,
-        whichever is first; positions past the end are zero and ``mask`` is False there (``mask[:, 0]`` is
-        always True). Returns ``(obs (n, L, *obs_shape), actions (n, L, *act_shape), mask (n, L) bool)``;
+        Sampled by :func:`sb3_rirl.demos.windows.sample_windows`: each window's first step is uniform over
+        all ``len(self)`` steps (so episodes are weighted by their length), with replacement; a window runs
+        to ``length`` steps or to its episode's end, whichever is first; positions past the end are zero
+        and ``mask`` is False there (``mask[:, 0]`` is always True). Returns ``(obs (n, L, *obs_shape), actions (n, L, *act_shape), mask (n, L) bool)``;
         for Dict observations ``obs`` is a dict of such arrays.
         """
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
@@ -324,18 +320,9 @@ class Demonstrations:
             raise TypeError(
                 f"rng must be a numpy.random.Generator (np.random.default_rng(seed)), got {type(rng).__name__}"
             )
-        starts = rng.integers(0, len(self), size=int(n))
-        episode_end = self._episode_ends[np.searchsorted(self._episode_ends, starts, side="right")]
-        index = starts[:, None] + np.arange(int(length))[None, :]
-        mask = index < episode_end[:, None]
-        index = np.where(mask, index, 0)
-
-        def gather(arr: np.ndarray) -> np.ndarray:
-            out = arr[index]
-            out[~mask] = 0
-            return out
-
-        return _map_obs(self.observations, gather), gather(self.actions), mask
+        windows = sample_windows(self.episode_starts, int(n), int(length), rng)
+        obs = windows.take_obs(self.observations, zero_padding=True)
+        return obs, windows.take(self.actions, zero_padding=True), windows.mask
 
     def episode(self, e: int) -> dict[str, Any]:
         """Episode ``e`` as a dict: ``observations``, ``actions``, ``rewards``, ``final_observation``, ``infos``."""
@@ -344,10 +331,10 @@ class Demonstrations:
         e = e % self.n_episodes
         sl = self.episode_slices[e]
         return {
-            "observations": _map_obs(self.observations, lambda a: a[sl]),
+            "observations": map_obs(self.observations, lambda a: a[sl]),
             "actions": self.actions[sl],
             "rewards": self.rewards[sl],
-            "final_observation": _map_obs(self.final_observations, lambda a: a[e]),
+            "final_observation": map_obs(self.final_observations, lambda a: a[e]),
             "infos": {k: v[e].item() for k, v in self.infos.items()},
         }
 
@@ -432,7 +419,9 @@ class Demonstrations:
     def save(self, path: str | os.PathLike[str]) -> None:
         """Write one compressed ``.npz`` (arrays + JSON metadata) at exactly ``path``, atomically."""
         obs_keys = sorted(self.observations) if isinstance(self.observations, dict) else None
-        demos_io.save_npz(path, self.to_arrays_and_metadata()[0], self.metadata, obs_keys, sorted(self.infos))
+        fileformat.save_npz(
+            path, self.to_arrays_and_metadata()[0], self.metadata, obs_keys, sorted(self.infos)
+        )
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> Demonstrations:
@@ -442,7 +431,7 @@ class Demonstrations:
         or truncated archive, missing arrays, wrong dtypes or shapes, non-finite values or inconsistent
         episode lengths.
         """
-        content = demos_io.load_npz(path)
+        content = fileformat.load_npz(path)
         try:
             return cls(**content)
         except (ValueError, TypeError, NotImplementedError) as exc:
@@ -487,7 +476,9 @@ class Demonstrations:
         types = _imitation_types()
         if len(trajectories) == 0:
             raise ValueError("from_imitation needs at least one trajectory")
-        obs_parts, fin_parts, acts, rews, lengths, terminal = [], [], [], [], [], []
+        obs_parts: list[Observations] = []
+        fin_parts: list[Observations] = []
+        acts, rews, lengths, terminal = [], [], [], []
         for i, traj in enumerate(trajectories):
             if not isinstance(traj, types.Trajectory):
                 raise TypeError(f"trajectory {i} is a {type(traj).__name__}, not an imitation Trajectory")

@@ -13,8 +13,8 @@ from stable_baselines3.common.vec_env import VecEnv
 from tqdm.auto import tqdm
 
 import sb3_rirl
-from sb3_rirl.demos_core import Demonstrations
-from sb3_rirl.demos_spaces import describe_space, space_mismatches, to_jsonable
+from sb3_rirl.demos.dataset import Demonstrations
+from sb3_rirl.demos.spaces import describe_space, space_mismatches, to_jsonable
 from sb3_rirl.experts import env_id as _env_id
 from sb3_rirl.experts import env_spec, get_expert, registered_experts
 
@@ -94,6 +94,7 @@ def _resolve_expert(
 
 def _env_action(action: Any, space: spaces.Space, batch: int | None) -> np.ndarray:
     """The expert's action as the env expects it (clipped to Box bounds, cast to the space's dtype)."""
+    assert space.shape is not None, f"{space} has no fixed shape (SB3 supports no such action space)"
     shape = space.shape if batch is None else (batch, *space.shape)
     arr = np.asarray(action)
     if arr.shape != shape and arr.size == int(np.prod(shape)):

@@ -10,9 +10,9 @@ from collections.abc import Sequence
 import gymnasium as gym
 
 import sb3_rirl  # noqa: F401  (registers the store environments)
-from sb3_rirl import zoo
-from sb3_rirl.cli import POSITIVE, SEED, add_env_kwargs, check_out_folder
 from sb3_rirl.demos import record
+from sb3_rirl.experiments import zoo
+from sb3_rirl.experiments.args import POSITIVE, SEED, add_env_kwargs, check_out_folder
 from sb3_rirl.experts import get_expert, registered_experts
 
 

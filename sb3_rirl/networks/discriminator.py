@@ -25,7 +25,7 @@ from stable_baselines3.common.type_aliases import TensorDict
 from torch import nn
 from torch.nn import functional as F
 
-from sb3_rirl.recurrent import process_sequence
+from sb3_rirl.networks.recurrent import process_sequence
 
 __all__ = [
     "SUPPORTED_ACTION_SPACES",

@@ -143,7 +143,7 @@ def make_env_fn(
     env_id: str, env_kwargs: dict[str, Any] | None = None, render_mode: str | None = None
 ) -> Callable[[], gym.Env]:
     """A constructor of single ``env_id`` environments (clear error for unknown ids)."""
-    from sb3_rirl import zoo
+    from sb3_rirl.experiments import zoo
 
     zoo.register_envs()
     if env_id not in gym.registry:
@@ -238,6 +238,7 @@ def evaluate_expert(
         obs, _ = env.reset(seed=seed + i)
         expert = factory(env, seed=seed + i)
         state, episode_start = None, np.ones(1, dtype=bool)
+        info: dict[str, Any]
         ret, steps, done, info = 0.0, 0, False, {}
         while not done:
             action, state = expert.predict(obs, state=state, episode_start=episode_start, deterministic=True)
@@ -465,9 +466,8 @@ def find_model(path: str | os.PathLike, env_id: str) -> Path:
 
 def infer_algo(model_path: Path) -> str | None:
     """The algorithm of an rl-zoo3 layout path ``<log>/<algo>/<env>_<n>/<file>.zip`` (``None`` if unknown)."""
-    from sb3_rirl.zoo import local_algos
+    from sb3_rirl.algos import ALGOS as algos
 
-    algos = local_algos()
     for parent in model_path.resolve().parents:
         if parent.name in algos:
             return parent.name
@@ -482,7 +482,7 @@ def load_model(
     ``algo`` defaults to the one named in an rl-zoo3 path. The normaliser is looked up as rl-zoo3 saves it
     (``<run>/<env_id>/vecnormalize.pkl``) or next to the zip (``vecnormalize.pkl``).
     """
-    from sb3_rirl.zoo import ADVERSARIAL_ALGOS, get_algo
+    from sb3_rirl.algos import ADVERSARIAL_ALGOS, get_algo
 
     model_path = find_model(path, env_id)
     algo = algo or infer_algo(model_path)
@@ -559,6 +559,7 @@ def record_frames(
         policy, batched = model, True
     frames = [np.asarray(env.render())]
     state, episode_start = None, np.ones(1, dtype=bool)
+    info: dict[str, Any]
     ret, steps, done, info, terminated = 0.0, 0, False, {}, False
     while not done and (max_steps is None or steps < max_steps):
         model_obs = _stack([obs]) if batched else obs
@@ -655,7 +656,7 @@ class EvaluationCurveCallback(BaseCallback):
         self._next = eval_freq
 
     def _evaluate(self) -> None:
-        from sb3_rirl.seeding import global_rng_preserved
+        from sb3_rirl.common.seeding import global_rng_preserved
 
         vec_normalize = self.model.get_vec_normalize_env()
         normalize = None if vec_normalize is None else vec_normalize.normalize_obs
