@@ -226,8 +226,8 @@ class ImitationMixin(AdversarialMixin):
             self.device,
             gamma=float(self.gamma),
             reward_scale=float(self.mu),
-            vf_coef=float(getattr(self, "vf_coef", 0.5)),
-            max_grad_norm=getattr(self, "max_grad_norm", None),
+            vf_coef=float(self.vf_coef),
+            max_grad_norm=self.max_grad_norm,
             obs_fn=self._expert_observations,
         )
         self.bc_warm_started = True
@@ -259,8 +259,10 @@ class ImitationMixin(AdversarialMixin):
         if n_dagger > 0:
             assert memory is not None
             parts.append(memory.windows(n_dagger, length, self._bc_rng))
-        lstm = getattr(self.policy, "lstm_actor", None)
-        return concat_batches(parts, None if lstm is None else (lstm.num_layers, lstm.hidden_size))
+        if not isinstance(self.policy, RecurrentActorCriticPolicy):
+            return concat_batches(parts, None)
+        lstm = self.policy.lstm_actor
+        return concat_batches(parts, (lstm.num_layers, lstm.hidden_size))
 
     def train_behavior_cloning(self) -> None:
         """The auxiliary BC updates (after PPO's): ``bc_n_updates`` steps at ``coef(t) * lr_ppo``."""
@@ -278,7 +280,7 @@ class ImitationMixin(AdversarialMixin):
                 self.bc_optimizer,
                 self._bc_batch(),
                 self.device,
-                getattr(self, "max_grad_norm", None),
+                self.max_grad_norm,
             )[0]
             for _ in range(self._bc_n_updates)
         ]
