@@ -6,7 +6,7 @@ import contextlib
 import json
 import os
 import warnings
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -15,9 +15,8 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_rirl.common.utils import Observations, map_obs
 from sb3_rirl.demos import fileformat
-from sb3_rirl.demos.windows import sample_windows
 from sb3_rirl.demos.spaces import data_mismatches, describe_space, space_mismatches
-
+from sb3_rirl.demos.windows import sample_windows
 
 _NUMERIC_KINDS = "biuf"  # bool, signed / unsigned integer, float
 _IMITATION_HINT = (

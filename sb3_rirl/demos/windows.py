@@ -79,7 +79,9 @@ def sample_windows(episode_starts: np.ndarray, n: int, length: int, rng: np.rand
     starts = np.asarray(episode_starts)
     if starts.ndim not in (1, 2, 3):
         raise ValueError(f"episode_starts must be (T,), (T, E) or (R, T, E), got shape {starts.shape}")
-    grid = starts.reshape((1,) * (3 - starts.ndim) + starts.shape) if starts.ndim > 1 else starts[None, :, None]
+    grid = (
+        starts.reshape((1,) * (3 - starts.ndim) + starts.shape) if starts.ndim > 1 else starts[None, :, None]
+    )
     n_rollouts, n_steps, n_envs = grid.shape
     flat = rng.integers(0, n_rollouts * n_steps * n_envs, size=int(n))
     rollout, rest = flat // (n_steps * n_envs), flat % (n_steps * n_envs)
