@@ -1,9 +1,12 @@
-"""Quality of the scripted store expert: success, steps to finish, collisions and wall time per preset.
+"""Quality of a registered store expert: success, steps to finish, collisions and wall time per preset.
 
     python benchmarks/expert_quality.py --presets RFIDStoreSmall-v0 RFIDStoreMedium-v0 --episodes 100 --seed 0
+    python benchmarks/expert_quality.py --expert explorer --presets RFIDStoreSmall-v0 --episodes 100
 
-Episode ``k`` of a preset resets the env with ``seed + k`` (the expert's noise generator gets the same seed),
-so every figure can be re-measured exactly. Wall times depend on the machine and its load.
+``--expert`` picks the registered expert by name: ``scripted`` (the default, privileged) or ``explorer``
+(observations only). Episode ``k`` of a preset resets the env with ``seed + k`` (the expert's noise generator
+gets the same seed), so every figure can be re-measured exactly. Wall times depend on the machine and its
+load.
 """
 
 from __future__ import annotations
@@ -17,21 +20,28 @@ import gymnasium as gym
 import numpy as np
 
 import sb3_rirl  # noqa: F401  (registers the store ids)
-from sb3_rirl.experts.store import make_store_expert
+from sb3_rirl.experts import DEFAULT_EXPERT, ExpertFactory, expert_names, get_expert
 
 DEFAULT_PRESETS = ["RFIDStoreSmall-v0", "RFIDStoreMedium-v0", "RFIDStore-v0", "RFIDStoreDynamic-v0"]
 
 
-def run_episode(env: gym.Env, seed: int, noise: float) -> dict[str, Any]:
-    """One seeded expert episode: steps, success, collisions, tag fraction, wall and expert seconds."""
-    expert = make_store_expert(env, seed=seed, noise=noise)
+def run_episode(
+    env: gym.Env, seed: int, noise: float, factory: ExpertFactory | None = None
+) -> dict[str, Any]:
+    """One seeded expert episode: steps, success, collisions, tag fraction, wall and expert seconds.
+
+    ``factory``: the expert factory (default: the env id's ``scripted`` expert).
+    """
+    if factory is None:
+        factory = _factory(env.spec.id if env.spec else None, DEFAULT_EXPERT)
+    expert = factory(env, seed=seed, noise=noise)
     obs, info = env.reset(seed=seed)
     start = time.perf_counter()
     expert_time = 0.0
     steps, done = 0, False
     while not done:
         t0 = time.perf_counter()
-        action, _ = expert.predict(obs)
+        action, _ = expert.predict(obs, episode_start=np.array([steps == 0]))
         expert_time += time.perf_counter() - t0
         obs, _, terminated, truncated, info = env.step(action)
         steps += 1
@@ -47,7 +57,16 @@ def run_episode(env: gym.Env, seed: int, noise: float) -> dict[str, Any]:
     }
 
 
-def summarise(env_id: str, episodes: list[dict[str, Any]], max_steps: int) -> dict[str, Any]:
+def _factory(env_id: str | None, name: str) -> ExpertFactory:
+    factory = get_expert(env_id, name)
+    if factory is None:
+        raise ValueError(f"no expert {name!r} registered for {env_id!r} (names: {expert_names(env_id)})")
+    return factory
+
+
+def summarise(
+    env_id: str, episodes: list[dict[str, Any]], max_steps: int, expert: str = DEFAULT_EXPERT
+) -> dict[str, Any]:
     """Aggregate figures of one preset's episodes."""
     steps = np.array([e["steps"] for e in episodes])
     success = np.array([e["success"] for e in episodes])
@@ -55,6 +74,7 @@ def summarise(env_id: str, episodes: list[dict[str, Any]], max_steps: int) -> di
     total_steps = int(steps.sum())
     return {
         "env_id": env_id,
+        "expert": expert,
         "episodes": len(episodes),
         "max_steps": max_steps,
         "success_rate": float(success.mean()),
@@ -75,14 +95,14 @@ def summarise(env_id: str, episodes: list[dict[str, Any]], max_steps: int) -> di
 def print_table(rows: list[dict[str, Any]]) -> None:
     """A Markdown table of the summaries."""
     header = (
-        "| preset | episodes | all tags read | median steps | p95 steps | max steps | collisions / 1k steps "
+        "| preset | expert | episodes | all tags read | median steps | p95 steps | max steps | collisions / 1k steps "
         "| wall s / episode | expert us / step |"
     )
     print(header)
     print("|---" * (header.count("|") - 1) + "|")
     for r in rows:
         print(
-            f"| {r['env_id']} | {r['episodes']} | {100 * r['success_rate']:.0f}% | {r['median_steps']:.0f} "
+            f"| {r['env_id']} | {r.get('expert', DEFAULT_EXPERT)} | {r['episodes']} | {100 * r['success_rate']:.0f}% | {r['median_steps']:.0f} "
             f"| {r['p95_steps']:.0f} | {r['max_finish_steps']:.0f} | {r['collisions_per_1000_steps']:.2f} "
             f"| {r['wall_s_per_episode']:.2f} | {r['expert_us_per_step']:.0f} |"
         )
@@ -96,6 +116,11 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     parser.add_argument("--episodes", type=int, default=100, help="episodes per preset")
     parser.add_argument("--seed", type=int, default=0, help="episode k uses seed + k")
     parser.add_argument("--noise", type=float, default=0.0, help="expert action-noise std")
+    parser.add_argument(
+        "--expert",
+        default=DEFAULT_EXPERT,
+        help=f"registered expert name (default {DEFAULT_EXPERT!r}; the store ids also have 'explorer')",
+    )
     parser.add_argument("--json", default=None, help="also write the summaries and episodes to this file")
     parser.add_argument("--progress", action="store_true", help="print one line per episode")
     args = parser.parse_args(argv)
@@ -103,10 +128,14 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
         parser.error("--episodes must be >= 1")
     rows, details = [], {}
     for env_id in args.presets:
+        try:
+            factory = _factory(env_id, args.expert)
+        except ValueError as exc:
+            parser.error(str(exc))
         env = gym.make(env_id)
         episodes = []
         for k in range(args.episodes):
-            episodes.append(run_episode(env, args.seed + k, args.noise))
+            episodes.append(run_episode(env, args.seed + k, args.noise, factory))
             if args.progress:
                 e = episodes[-1]
                 print(
@@ -115,7 +144,7 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
                     flush=True,
                 )
         env.close()
-        rows.append(summarise(env_id, episodes, env.spec.max_episode_steps if env.spec else -1))
+        rows.append(summarise(env_id, episodes, env.spec.max_episode_steps if env.spec else -1, args.expert))
         details[env_id] = episodes
         if args.json:  # rewritten after every preset so a long run leaves partial results
             with open(args.json, "w") as f:

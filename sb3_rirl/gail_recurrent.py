@@ -385,6 +385,8 @@ class AdversarialMixin(HostAlgorithm):
     :param imitation_reward_clip: clip ``r_im`` to ``[-c, c]`` (``None``: no clipping)
     :param normalize_imitation_reward: standardise ``r_im`` with running statistics (before clipping)
     :param n_demo_episodes: episodes recorded when ``demonstrations`` is None
+    :param demo_expert: the registered expert that records them (``sb3_rirl.experts``): ``"scripted"``
+        (the privileged planner) or ``"explorer"`` (acts on the robot's own observations only)
     :param discriminator_kwargs: see :class:`DiscriminatorConfig`
     :param kwargs: every argument of the base algorithm
     """
@@ -405,6 +407,7 @@ class AdversarialMixin(HostAlgorithm):
         imitation_reward_clip: float | None = 10.0,
         normalize_imitation_reward: bool = False,
         n_demo_episodes: int = 50,
+        demo_expert: str = "scripted",
         discriminator_kwargs: dict[str, Any] | None = None,
         _init_setup_model: bool = True,
         **kwargs: Any,
@@ -424,6 +427,7 @@ class AdversarialMixin(HostAlgorithm):
         self.imitation_reward_clip = imitation_reward_clip
         self.normalize_imitation_reward = normalize_imitation_reward
         self.n_demo_episodes = n_demo_episodes
+        self.demo_expert = demo_expert
         self.discriminator_kwargs = discriminator_kwargs
         self.disc_seconds_total = 0.0
         self._disc_rng: np.random.Generator | None = None
@@ -581,10 +585,10 @@ class AdversarialMixin(HostAlgorithm):
     def _record_demonstrations(self) -> Demonstrations:
         env_id = None if self.env is None else experts.env_id(self.env)
         name = type(self).__name__
-        if self.env is None or experts.get_expert(env_id) is None:
+        if self.env is None or experts.get_expert(env_id, self.demo_expert) is None:
             raise ValueError(
-                f"{name} needs expert demonstrations: env {env_id!r} has no registered scripted expert "
-                f"(registered: {experts.registered_experts()}). Pass demonstrations=<sb3_rirl.demos.Demonstrations "
+                f"{name} needs expert demonstrations: env {env_id!r} has no registered {self.demo_expert!r} expert "
+                f"(ids with one: {experts.registered_experts(self.demo_expert)}). Pass demonstrations=<sb3_rirl.demos.Demonstrations "
                 "or the path of one saved with .save()>, e.g. recorded with "
                 "sb3_rirl.demos.record(env_id, expert=<SB3 model or policy>, n_episodes=50, seed=0), or register "
                 "an expert with sb3_rirl.experts.register_expert(env_id, factory)."
@@ -597,7 +601,12 @@ class AdversarialMixin(HostAlgorithm):
         with global_rng_preserved():
             demo_env = gym.make(spec)
             try:
-                demos = record(demo_env, n_episodes=int(self.n_demo_episodes), seed=self._derived_seed(3))
+                demos = record(
+                    demo_env,
+                    expert=self.demo_expert,
+                    n_episodes=int(self.n_demo_episodes),
+                    seed=self._derived_seed(3),
+                )
             finally:
                 demo_env.close()
         if self.verbose >= 1:

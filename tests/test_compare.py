@@ -255,3 +255,16 @@ def test_pool_workers_exit_when_compare_is_killed():
     while _alive(worker) and time.monotonic() < deadline:
         time.sleep(0.2)
     assert not _alive(worker), "a pool worker outlived the killed compare process"
+
+
+def test_a_run_from_another_checkout_counts_as_the_same_run():
+    """The packaged YAML file is compared by name: a run trained from one worktree is not retrained from
+    another (its absolute path differs), while a user's own file still counts by its path."""
+    base = {"algo": "rirl", "seed": 0, "conf": "/work/a/sb3_rirl/hyperparams/rirl.yml", "eval_episodes": 3}
+    moved = {**base, "conf": "/tmp/clone/sb3_rirl/hyperparams/rirl.yml"}
+    assert compare.comparable(base) == compare.comparable(moved)
+    assert compare.training_part(base) == compare.training_part(moved)
+    other = {**base, "conf": "/work/a/sb3_rirl/hyperparams/rirl_tuned.yml"}
+    mine = {**base, "conf": "/home/me/rirl.yml"}
+    assert compare.comparable(base) != compare.comparable(other)
+    assert compare.comparable(mine) == mine

@@ -98,7 +98,9 @@ def test_record_with_registered_expert_and_noise(count_expert):
 
 
 def test_record_errors():
-    with pytest.raises(ValueError, match=r"no expert registered for env id 'CartPole-v1' \(registered: \["):
+    with pytest.raises(
+        ValueError, match=r"no expert 'scripted' registered for env id 'CartPole-v1' \(ids with one: \["
+    ):
         demos.record("CartPole-v1", n_episodes=1)
     with pytest.raises(ValueError, match="cannot make env 'NoSuchEnv-v0'"):
         demos.record("NoSuchEnv-v0", expert=lambda o: 0)
@@ -306,7 +308,9 @@ def test_cli_errors(capsys):
 
     with pytest.raises(SystemExit) as exc:
         main(["--env", "CartPole-v1"])
-    assert exc.value.code == 2 and "no expert registered for 'CartPole-v1'" in capsys.readouterr().err
+    assert (
+        exc.value.code == 2 and "no expert 'scripted' registered for 'CartPole-v1'" in capsys.readouterr().err
+    )
     proc = subprocess.run(
         [sys.executable, "-m", "sb3_rirl.demos", "--env", "NoSuchEnv-v0"],
         capture_output=True,

@@ -151,6 +151,8 @@ def test_translate_demonstrations_mapping_and_path():
         "rirl", {"demonstrations": {"expert": "scripted", "episodes": 7}, "mu": 0.2}
     )
     assert out == {"demonstrations": None, "n_demo_episodes": 7, "mu": 0.2}
+    explorer = zoo.translate_adversarial("rirl", {"demonstrations": {"expert": "explorer", "episodes": 3}})
+    assert explorer == {"demonstrations": None, "n_demo_episodes": 3, "demo_expert": "explorer"}
     assert zoo.translate_adversarial("iadrl", {"demonstrations": "~/d.npz"})["demonstrations"] == str(
         Path.home() / "d.npz"
     )

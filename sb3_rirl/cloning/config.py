@@ -39,10 +39,13 @@ class DaggerConfig:
     :param fraction: share of every auxiliary BC batch drawn from expert-labelled learner windows (the
         rest are demonstration windows); in (0, 1]
     :param n_rollouts: labelled rollouts kept (the oldest is dropped first)
+    :param expert: the registered expert that labels them: ``"scripted"`` (privileged) or ``"explorer"``
+        (acts on the observation history only, so its labels are consistent with what the learner knows)
     """
 
     fraction: float = 0.5
     n_rollouts: int = 4
+    expert: str = "scripted"
 
 
 def _resolve(value: Any, cls: type, name: str) -> Any:
@@ -91,6 +94,8 @@ def resolve_dagger(value: Any) -> DaggerConfig | None:
         raise ValueError(f"dagger['fraction'] must be a number in (0, 1], got {cfg.fraction!r}")
     if not is_int(cfg.n_rollouts) or cfg.n_rollouts < 1:
         raise ValueError(f"dagger['n_rollouts'] must be a positive integer, got {cfg.n_rollouts!r}")
+    if not isinstance(cfg.expert, str) or not cfg.expert:
+        raise ValueError(f"dagger['expert'] must be the name of a registered expert, got {cfg.expert!r}")
     return cfg
 
 

@@ -119,15 +119,23 @@ class ImitationMixin(AdversarialMixin):
                     f"bc_window_length ({self._bc_window_length}) must be <= n_steps ({self.n_steps}) with "
                     "dagger: learner windows are cut from one rollout"
                 )
-            if self.env is not None and experts.get_expert(experts.env_id(self.env)) is None:
+            if (
+                self.env is not None
+                and experts.get_expert(experts.env_id(self.env), self._dagger_expert_name) is None
+            ):
                 raise ValueError(self._no_expert_message())
+
+    @property
+    def _dagger_expert_name(self) -> str:
+        return self._dagger_config.expert if self._dagger_config is not None else experts.DEFAULT_EXPERT
 
     def _no_expert_message(self) -> str:
         env_id = None if self.env is None else experts.env_id(self.env)
+        name = self._dagger_expert_name
         return (
-            f"dagger needs the env's registered scripted expert to label the learner's states, but env "
-            f"{env_id!r} has none (registered: {experts.registered_experts()}); register one with "
-            "sb3_rirl.experts.register_expert(env_id, factory) or set dagger=False"
+            f"dagger needs the env's registered {name} expert to label the learner's states, but env "
+            f"{env_id!r} has none (ids with one: {experts.registered_experts(name)}); register one with "
+            "sb3_rirl.experts.register_expert(env_id, factory, name=...) or set dagger=False"
         )
 
     def _bc_seed(self, stream: int) -> int:
@@ -162,7 +170,11 @@ class ImitationMixin(AdversarialMixin):
     def _bind_dagger_expert(self) -> None:
         if self._dagger_expert is not None and self._dagger_expert_env is self.env:
             return
-        factory = None if self.env is None else experts.get_expert(experts.env_id(self.env))
+        factory = (
+            None
+            if self.env is None
+            else experts.get_expert(experts.env_id(self.env), self._dagger_expert_name)
+        )
         if factory is None:
             raise ValueError(self._no_expert_message())
         self._dagger_expert = factory(self.env, seed=self._bc_seed(2), noise=0.0)

@@ -15,8 +15,8 @@ from tqdm.auto import tqdm
 import sb3_rirl
 from sb3_rirl.demos.dataset import Demonstrations
 from sb3_rirl.demos.spaces import describe_space, space_mismatches, to_jsonable
+from sb3_rirl.experts import DEFAULT_EXPERT, env_spec, expert_names, get_expert, registered_experts
 from sb3_rirl.experts import env_id as _env_id
-from sb3_rirl.experts import env_spec, get_expert, registered_experts
 
 ObsTransform = Callable[[Any], Any]
 # Final-step info keys that are not per-episode statistics.
@@ -71,17 +71,19 @@ def _resolve_expert(
     expert: Any, env: gym.Env | VecEnv, env_id: str | None, seed: int, noise: float
 ) -> tuple[Any, str]:
     """An object with SB3 ``predict`` and its name for the metadata."""
-    if expert is None:
-        factory = get_expert(env_id)
+    if expert is None or isinstance(expert, str):
+        name = expert or DEFAULT_EXPERT
+        factory = get_expert(env_id, name)
         if factory is None:
             raise ValueError(
-                f"no expert registered for env id {env_id!r} (registered: {registered_experts()}); pass expert= "
-                "(an SB3 model or any object with predict, or a callable obs -> action)"
+                f"no expert {name!r} registered for env id {env_id!r} (ids with one: {registered_experts(name)}; "
+                f"experts of this id: {expert_names(env_id)}); pass expert= (a registered name, an SB3 model or "
+                "any object with predict, or a callable obs -> action)"
             )
         return factory(env, seed=seed, noise=noise), f"registered:{factory.__module__}.{_name_of(factory)}"
     if noise:
         raise ValueError(
-            "noise only applies to the registered expert (expert=None); add noise in your own policy"
+            "noise only applies to a registered expert (expert=None or a name); add noise in your own policy"
         )
     if hasattr(expert, "predict"):
         return expert, type(expert).__name__

@@ -17,7 +17,8 @@ from sb3_rirl.experiments.args import POSITIVE, SEED, add_env_kwargs, check_out_
 
 DELEGATED = {
     "demos": "record demonstrations (python -m sb3_rirl.demos)",
-    "train": "rl-zoo3 train with our algorithms, envs and YAML files (python -m sb3_rirl.train)",
+    "train": "rl-zoo3 train with our algorithms, envs and YAML files (python -m sb3_rirl.train), "
+    "plus --checkpoint-freq N and --resume [RUN]",
     "enjoy": "rl-zoo3 enjoy with our algorithms and envs (python -m sb3_rirl.enjoy)",
 }
 
@@ -71,6 +72,8 @@ def _add_mode(parser: argparse.ArgumentParser, default: str) -> None:
 def build_parser() -> argparse.ArgumentParser:
     from rl_zoo3.utils import StoreDict
 
+    from sb3_rirl.experiments.zoo import CHECKPOINT_FREQ
+
     parser = argparse.ArgumentParser(
         prog="rirl",
         description="sb3-rirl experiments. Delegated: "
@@ -96,7 +99,11 @@ def build_parser() -> argparse.ArgumentParser:
     add_env_kwargs(ev)
 
     rd = sub.add_parser("render", help="one episode as a GIF (or MP4)")
-    rd.add_argument("model", help="a saved model .zip, an rl-zoo3 run folder, or 'expert'")
+    rd.add_argument(
+        "model",
+        help="a saved model .zip, an rl-zoo3 run folder, 'expert' (the env's privileged expert) or 'explorer' "
+        "(the expert that acts on the robot's observations only)",
+    )
     rd.add_argument("--env", required=True)
     rd.add_argument("--algo", default=None)
     rd.add_argument("--out", default="episode.gif", help=".gif (Pillow) or .mp4 (imageio-ffmpeg)")
@@ -134,6 +141,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     cp.add_argument(
         "--curve-episodes", type=POSITIVE, default=20, help="test episodes per curve point and mode"
+    )
+    cp.add_argument(
+        "--checkpoint-freq",
+        type=int_at_least(0),
+        default=CHECKPOINT_FREQ,
+        help="a resumable checkpoint of each training every N env steps (0: none); rerunning a killed "
+        f"comparison continues its unfinished runs from them (default {CHECKPOINT_FREQ})",
     )
     cp.add_argument(
         "--conf-dir", default=None, help="folder with <algo>.yml files (default: the packaged ones)"
@@ -211,9 +225,17 @@ def _render(args: argparse.Namespace) -> int:
         os.environ["SDL_VIDEODRIVER"] = "offscreen"
     check_out_folder(args.out)
 
-    model, normalize = _load(args.model, args.env, args.algo)
+    expert_name = {"expert": "scripted", "explorer": "explorer"}.get(args.model)
+    model, normalize = (None, None) if expert_name else _load(args.model, args.env, args.algo)
     frames, metrics = evaluation.record_frames(
-        model, args.env, args.seed, args.mode == "deterministic", args.max_steps, args.env_kwargs, normalize
+        model,
+        args.env,
+        args.seed,
+        args.mode == "deterministic",
+        args.max_steps,
+        args.env_kwargs,
+        normalize,
+        expert_name=expert_name or "scripted",
     )
     path = evaluation.save_animation(frames, args.out, args.fps)
     print(
@@ -243,6 +265,7 @@ def _compare(args: argparse.Namespace) -> int:
         env_kwargs=args.env_kwargs,
         eval_freq=args.eval_freq,
         curve_episodes=args.curve_episodes,
+        checkpoint_freq=args.checkpoint_freq,
     )
     print(Path(paths[report.TABLE]).read_text())
     for name, path in paths.items():

@@ -5,7 +5,9 @@ Layout of ``OUT``::
     OUT/compare.json                 the settings of the comparison
     OUT/runs/<algo>/seed_<s>/        one run: rl-zoo3 log folder (model, Monitor CSVs, config),
                                      train_episodes.csv, eval_episodes.csv, summary.json, train.log,
-                                     done.json (written last: a run with it and the same settings is skipped)
+                                     done.json (written last: a run with it and the same settings is skipped);
+                                     while it trains, zoo/.../checkpoint.pkl and its files: a rerun of the
+                                     comparison continues the training from there (docs/reliability.md)
     OUT/training.csv                 algo, train_seed, episode, timesteps, return, length, time (all runs)
     OUT/evaluation.csv               algo, train_seed, mode, episode, seed (of the test episode), ...
                                      (expert rows: algo "expert", train_seed -1)
@@ -42,7 +44,7 @@ from pathlib import Path
 from typing import Any
 
 from sb3_rirl.algos import ALGOS
-from sb3_rirl.experiments import evaluation, zoo
+from sb3_rirl.experiments import checkpoints, evaluation, zoo
 from sb3_rirl.experiments.report import (
     CDF_METRICS,
     CURVE_FIGURE,
@@ -97,11 +99,22 @@ class RunSpec:
 EVAL_SETTINGS = ("eval_episodes", "eval_seed", "eval_modes", "n_eval_envs")
 
 
+def comparable(fingerprint: dict[str, Any]) -> dict[str, Any]:
+    """A fingerprint as compared with a run's markers: a packaged hyperparameter file counts by its name
+    (``sb3_rirl/hyperparams/<algo>.yml``), not by the checkout it was read from, so a run trained from one
+    worktree or clone is finished (or resumable) for another."""
+    conf = str(fingerprint.get("conf", ""))
+    head, sep, tail = conf.rpartition("/sb3_rirl/hyperparams/")
+    if not sep:
+        return fingerprint
+    return {**fingerprint, "conf": f"<packaged>/{tail}"}
+
+
 def training_part(fingerprint: dict[str, Any]) -> dict[str, Any]:
     """A fingerprint without the final test's settings; runs with learning curves keep the settings the
     curve points were evaluated with (seed, modes, envs)."""
     dropped = ("eval_episodes",) if fingerprint.get("eval_freq") else EVAL_SETTINGS
-    return {k: v for k, v in fingerprint.items() if k not in dropped}
+    return {k: v for k, v in comparable(fingerprint).items() if k not in dropped}
 
 
 def run_dir(out: Path, spec: RunSpec) -> Path:
@@ -125,7 +138,7 @@ def _write_json(path: Path, data: dict[str, Any]) -> None:
 def is_done(out: Path, spec: RunSpec) -> bool:
     """Whether ``spec`` finished earlier with the same settings (its ``done.json`` matches)."""
     marker = _marker(run_dir(out, spec) / "done.json")
-    return marker is not None and marker.get("spec") == spec.fingerprint()
+    return marker is not None and comparable(marker.get("spec", {})) == comparable(spec.fingerprint())
 
 
 def is_trained(out: Path, spec: RunSpec) -> bool:
@@ -171,21 +184,44 @@ def read_monitor(folder: Path) -> list[dict[str, float]]:
     return episodes
 
 
-def train_and_evaluate(spec: RunSpec, out: str | os.PathLike) -> dict[str, Any]:
-    """Train ``spec`` (unless its training is already there), test it, write its files; returns its summaries."""
+def resumable(out: Path, spec: RunSpec) -> Path | None:
+    """The rl-zoo3 folder of ``spec``'s unfinished training if it left a checkpoint of the same training
+    settings (``rirl compare`` then continues it), else ``None``."""
+    run = checkpoints.resumable_run(run_dir(out, spec) / "zoo", spec.algo, spec.env_id)
+    manifest = None if run is None else checkpoints.read_checkpoint(run)
+    if manifest is None:
+        return None
+    same = training_part(manifest.get("meta", {}).get("spec", {})) == training_part(spec.fingerprint())
+    return run if same else None
+
+
+def train_and_evaluate(
+    spec: RunSpec, out: str | os.PathLike, checkpoint_freq: int = checkpoints.CHECKPOINT_FREQ
+) -> dict[str, Any]:
+    """Train ``spec`` (unless its training is already there), test it, write its files; returns its summaries.
+
+    Every ``checkpoint_freq`` env steps the training leaves a checkpoint; an unfinished training with one
+    (a killed ``rirl compare``) is continued from it, anything else unfinished is started again.
+    """
     import torch
 
     torch.set_num_threads(1)
     zoo.register()
-    if is_trained(Path(out), spec):
-        return evaluate_run(spec, out)
     folder = run_dir(Path(out), spec)
-    if folder.exists():
-        shutil.rmtree(folder)  # an unfinished or outdated training: start again
-    folder.mkdir(parents=True)
-    start = time.time()
-    with open(folder / "train.log", "w") as log, contextlib.redirect_stdout(log):
-        manager = zoo.experiment_manager_class()(
+    if is_trained(Path(out), spec):
+        for manifest in folder.glob(
+            f"zoo/*/*/{checkpoints.CHECKPOINT_MANIFEST}"
+        ):  # killed before it was removed
+            checkpoints.discard_checkpoint(manifest.parent)
+        return evaluate_run(spec, out)
+    resume = resumable(Path(out), spec)
+    if resume is None:
+        if folder.exists():
+            shutil.rmtree(folder)  # an unfinished or outdated training without a checkpoint: start again
+        folder.mkdir(parents=True)
+    manager_class: Any = zoo.experiment_manager_class()  # ours: with the checkpoint keywords
+    with open(folder / "train.log", "a" if resume else "w") as log, contextlib.redirect_stdout(log):
+        manager = manager_class(
             _zoo_args(spec, folder / "zoo"),
             spec.algo,
             spec.env_id,
@@ -201,6 +237,10 @@ def train_and_evaluate(spec: RunSpec, out: str | os.PathLike) -> dict[str, Any]:
             seed=spec.seed,
             verbose=0,
             config=spec.conf,
+            checkpoint_freq=checkpoint_freq,
+            resume=resume,
+            checkpoint_meta={"spec": spec.fingerprint()},
+            discard_checkpoint_when_done=False,  # only once trained.json says so (below)
         )
         results = manager.setup_experiment()
         assert results is not None
@@ -222,11 +262,14 @@ def train_and_evaluate(spec: RunSpec, out: str | os.PathLike) -> dict[str, Any]:
         manager.save_trained_model(model)
     if model.num_timesteps < spec.timesteps:  # ... so an interrupted run must not be marked done
         raise KeyboardInterrupt(f"{spec.name} stopped at {model.num_timesteps} of {spec.timesteps} steps")
-    wall = time.time() - start
+    wall = manager.wall_time_s()  # of every attempt, up to the checkpoint each later one resumed from
     train_rows = read_monitor(Path(manager.save_path))
     _write_rows(folder / "train_episodes.csv", train_rows)
     trained = {"spec": spec.fingerprint(), "wall_time_s": wall, "timesteps": int(model.num_timesteps)}
+    if manager.resumed_from is not None:
+        trained["resumed_from"] = manager.resumed_from
     _write_json(folder / "trained.json", trained)
+    checkpoints.discard_checkpoint(manager.save_path)
     vec_normalize = model.get_vec_normalize_env()
     if vec_normalize is not None:
         vec_normalize.training = False
@@ -385,9 +428,16 @@ def worker_pool(jobs: int) -> ProcessPoolExecutor:
 
 
 def run_specs(
-    specs: Sequence[RunSpec], out: str | os.PathLike, jobs: int | None = None, progress: bool = True
+    specs: Sequence[RunSpec],
+    out: str | os.PathLike,
+    jobs: int | None = None,
+    progress: bool = True,
+    checkpoint_freq: int = checkpoints.CHECKPOINT_FREQ,
 ) -> list[RunSpec]:
-    """Train and test every spec not already done (``jobs`` parallel processes); returns those it ran."""
+    """Train and test every spec not already done (``jobs`` parallel processes); returns those it ran.
+
+    Unfinished trainings that left a checkpoint continue from it (``checkpoint_freq``: env steps between
+    two checkpoints, 0 for none)."""
     out = Path(out)
     todo = [s for s in specs if not is_done(out, s)]
     skipped = len(specs) - len(todo)
@@ -396,6 +446,9 @@ def run_specs(
     retest = sum(is_trained(out, s) for s in todo)
     if progress and retest:
         print(f"{retest} trained run(s) only re-evaluated (their test settings changed)")
+    resumed = sum(not is_trained(out, s) and resumable(out, s) is not None for s in todo)
+    if progress and resumed:
+        print(f"{resumed} unfinished run(s) resumed from their checkpoints")
     if not todo:
         return []
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(todo)))
@@ -420,10 +473,12 @@ def run_specs(
     try:
         if jobs == 1:
             for spec in todo:
-                report(spec, train_and_evaluate(spec, out))
+                report(spec, train_and_evaluate(spec, out, checkpoint_freq))
         else:
             with worker_pool(jobs) as pool:
-                futures = {pool.submit(train_and_evaluate, spec, str(out)): spec for spec in todo}
+                futures = {
+                    pool.submit(train_and_evaluate, spec, str(out), checkpoint_freq): spec for spec in todo
+                }
                 for future in as_completed(futures):
                     report(futures[future], future.result())
     finally:
@@ -512,10 +567,14 @@ def compare(
     timesteps: int | None = None,
     jobs: int | None = None,
     progress: bool = True,
+    checkpoint_freq: int = checkpoints.CHECKPOINT_FREQ,
     **spec_kwargs: Any,
 ) -> dict[str, Path]:
-    """The whole comparison: specs, training (resumable), merged CSVs, figures and table; returns the artefacts."""
+    """The whole comparison: specs, training (resumable: a checkpoint every ``checkpoint_freq`` env steps),
+    merged CSVs, figures and table; returns the artefacts."""
     out = Path(out)
+    if isinstance(checkpoint_freq, bool) or not isinstance(checkpoint_freq, int) or checkpoint_freq < 0:
+        raise ValueError(f"checkpoint_freq must be an integer >= 0 (0: none), got {checkpoint_freq!r}")
     specs = make_specs(env_id, algos, seeds, timesteps, **spec_kwargs)
     out.mkdir(parents=True, exist_ok=True)
     settings = {
@@ -529,6 +588,6 @@ def compare(
         for name in (*MERGED, *FIGURES, CURVE_FIGURE, TABLE, *(c[1] for c in CDF_METRICS)):
             (out / name).unlink(missing_ok=True)
     _write_json(out / "compare.json", settings)
-    run_specs(specs, out, jobs, progress)
+    run_specs(specs, out, jobs, progress, checkpoint_freq)
     collect(out, specs)
     return plot(out)

@@ -13,7 +13,7 @@ import sb3_rirl  # noqa: F401  (registers the store environments)
 from sb3_rirl.demos import record
 from sb3_rirl.experiments import zoo
 from sb3_rirl.experiments.args import POSITIVE, SEED, add_env_kwargs, check_out_folder
-from sb3_rirl.experts import get_expert, registered_experts
+from sb3_rirl.experts import DEFAULT_EXPERT, expert_names, get_expert, registered_experts
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -30,6 +30,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--out", default=None, help="output .npz path (written atomically; omitted: just print the summary)"
     )
     parser.add_argument("--noise", type=float, default=0.0, help="action noise of the expert (default 0)")
+    parser.add_argument(
+        "--expert",
+        default=DEFAULT_EXPERT,
+        help="which registered expert: scripted (privileged planner, the default) or explorer (acts on the "
+        "robot's own observations only)",
+    )
     add_env_kwargs(parser)
     parser.add_argument("--force", action="store_true", help="overwrite an existing --out file")
     parser.add_argument("--progress", action="store_true", help="show a progress bar")
@@ -50,9 +56,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(
             f"unknown env id {args.env!r}; ids with a registered expert: {', '.join(registered_experts()) or 'none'}"
         )
-    if get_expert(args.env) is None:
+    if get_expert(args.env, args.expert) is None:
         parser.error(
-            f"no expert registered for {args.env!r}; ids with a registered expert: {', '.join(registered_experts()) or 'none'}"
+            f"no expert {args.expert!r} registered for {args.env!r}; its experts: "
+            f"{', '.join(expert_names(args.env)) or 'none'}; ids with a {args.expert!r} expert: "
+            f"{', '.join(registered_experts(args.expert)) or 'none'}"
         )
     if args.episodes < 1:
         parser.error(f"--episodes must be positive, got {args.episodes}")
@@ -60,6 +68,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         demos = record(
             args.env,
+            expert=args.expert,
             n_episodes=args.episodes,
             seed=args.seed,
             noise=args.noise,

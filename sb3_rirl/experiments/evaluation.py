@@ -542,16 +542,18 @@ def record_frames(
     max_steps: int | None = None,
     env_kwargs: dict[str, Any] | None = None,
     normalize_obs: Callable[[Any], Any] | None = None,
+    expert_name: str = "scripted",
 ) -> tuple[list[np.ndarray], EpisodeMetrics]:
-    """``rgb_array`` frames of one episode (reset with ``seed``) of ``model``, or of the expert if ``None``."""
+    """``rgb_array`` frames of one episode (reset with ``seed``) of ``model``, or of the registered expert
+    ``expert_name`` if ``None``."""
     env = make_env_fn(env_id, env_kwargs, render_mode="rgb_array")()
     obs, _ = env.reset(seed=seed)
     if model is None:
         from sb3_rirl.experts import get_expert
 
-        factory = get_expert(env_id)
+        factory = get_expert(env_id, expert_name)
         if factory is None:
-            raise ValueError(f"no expert registered for {env_id!r}")
+            raise ValueError(f"no expert {expert_name!r} registered for {env_id!r}")
         policy, batched = factory(env, seed=seed), False
         deterministic = True
     else:
@@ -681,6 +683,21 @@ class EvaluationCurveCallback(BaseCallback):
                 if new:
                     writer.writeheader()
                 writer.writerows(rows)
+
+    def checkpoint_state(self) -> dict[str, Any]:
+        """What a resumed run needs (:class:`~sb3_rirl.experiments.checkpoints.ResumableCheckpoint`): the points so
+        far, the next one, and the size of ``path`` (rows written after the checkpoint are cut on resume)."""
+        size = self.path.stat().st_size if self.path is not None and self.path.is_file() else None
+        return {"rows": [dict(r) for r in self.rows], "next": self._next, "size": size}
+
+    def restore_checkpoint_state(self, state: dict[str, Any]) -> None:
+        self.rows = [dict(r) for r in state["rows"]]
+        self._next = int(state["next"])
+        if self.path is not None and self.path.is_file():
+            if state["size"] is None:
+                self.path.unlink()
+            elif self.path.stat().st_size > state["size"]:
+                os.truncate(self.path, state["size"])
 
     def _on_step(self) -> bool:
         if self.num_timesteps >= self._next:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import heapq
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -228,3 +229,18 @@ def pure_pursuit(
     fraction = float(np.clip((turn_in_place - abs(alpha)) / (turn_in_place - full_speed_angle), 0.0, 1.0))
     speed = min(max_speed * fraction, remaining / dt)
     return float(np.clip(speed / max_speed, 0.0, 1.0)), a1
+
+
+def update_stall(state: Any, params: Any, wanted: bool, stopped: bool, count_stall: bool = True) -> None:
+    """The stall logic of the path followers: count the steps a wanted move is blocked (``stopped``: no
+    forward motion or a bump), back off after ``params.stall_backoff`` of them, replan every
+    ``params.stall_replan`` (also around shoppers)."""
+    if count_stall and wanted:
+        state.stall = state.stall + 1 if stopped else 0
+    if state.stall >= params.stall_backoff:
+        state.stall = 0
+        state.backoff = params.backoff_steps
+        state.n_backoffs += 1
+    elif state.stall >= params.stall_replan and state.stall % params.stall_replan == 0:
+        state.need_plan = True
+        state.block_shoppers = True

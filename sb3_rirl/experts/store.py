@@ -29,7 +29,14 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_rirl.experts.base import ScriptedExpert
-from sb3_rirl.experts.planning import Grid, dijkstra_to_goal, lookahead_point, pure_pursuit, static_clearance
+from sb3_rirl.experts.planning import (
+    Grid,
+    dijkstra_to_goal,
+    lookahead_point,
+    pure_pursuit,
+    static_clearance,
+    update_stall,
+)
 
 Snapshot = Any  # sb3_rirl.envs.StoreSnapshot (kept untyped here so importing the expert stays light)
 
@@ -274,15 +281,7 @@ class StoreController:
             if scale == 0.0 or self._move_is_safe(snap, a0 * scale, a1):
                 a0 *= scale
                 break
-        if count_stall and wanted:
-            s.stall = s.stall + 1 if a0 == 0.0 or s.bumped else 0
-        if s.stall >= p.stall_backoff:
-            s.stall = 0
-            s.backoff = p.backoff_steps
-            s.n_backoffs += 1
-        elif s.stall >= p.stall_replan and s.stall % p.stall_replan == 0:
-            s.need_plan = True
-            s.block_shoppers = True
+        update_stall(s, p, wanted, a0 == 0.0 or s.bumped, count_stall)
         return np.array([a0, a1], dtype=np.float32)
 
     def _move_is_safe(self, snap: Snapshot, a0: float, a1: float) -> bool:
