@@ -5,7 +5,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint install clean
+.PHONY: demo demo-train test lint install clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -20,17 +20,22 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 demo: $(STAMP)
-	# a short comparison of PPO, GAIL, IADRL, RIRL (paper settings) and RIRL (tuned) on the small store;
-	# prints the table and figure paths
+	# the shipped agents (trained-agents/, each with its provenance.json) side by side on the small store:
+	# a compact table, Fig 8 and GIFs of RIRL and of the expert, in runs/demo (no training)
+	$(VENV)/bin/rirl demo --env RFIDStoreSmall-v0 --episodes 30 --out runs/demo
+
+demo-train: $(STAMP)
+	# a short training comparison of PPO, GAIL, IADRL, RIRL (paper settings) and RIRL (tuned) on the small
+	# store (32k steps: far too short to learn the task, see docs/results.md for the real budgets)
 	$(VENV)/bin/rirl compare --env RFIDStoreSmall-v0 --algos ppo gail iadrl rirl rirl_tuned --seeds 2 --timesteps 32768 \
-		--eval-episodes 30 --out runs/demo
+		--eval-episodes 30 --out runs/demo-train
 
 test: $(STAMP)
 	$(PY) -m pytest -q -n 2
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check sb3_rirl tests benchmarks examples
-	$(VENV)/bin/ruff format --check sb3_rirl tests benchmarks examples
+	$(VENV)/bin/ruff check sb3_rirl tests benchmarks examples tools
+	$(VENV)/bin/ruff format --check sb3_rirl tests benchmarks examples tools
 	$(PY) -m mypy sb3_rirl
 
 clean:

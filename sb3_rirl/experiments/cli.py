@@ -1,4 +1,4 @@
-"""The ``rirl`` command line: demos, train, enjoy, evaluate, render, compare, plot, export.
+"""The ``rirl`` command line: demos, train, enjoy, evaluate, render, compare, plot, export, agents, demo.
 
 ``rirl demos|train|enjoy ...`` hand their arguments to ``python -m sb3_rirl.demos`` and rl-zoo3's
 train/enjoy (``rirl train --help`` shows rl-zoo3's flags); the others are defined here.
@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shlex
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -80,7 +81,9 @@ def build_parser() -> argparse.ArgumentParser:
         + "; ".join(f"`rirl {k}`: {v}" for k, v in DELEGATED.items()),
     )
     sub = parser.add_subparsers(
-        dest="command", required=True, metavar="{demos,train,enjoy,evaluate,render,compare,plot,export}"
+        dest="command",
+        required=True,
+        metavar="{demos,train,enjoy,evaluate,render,compare,plot,export,agents,demo}",
     )
     for name, text in DELEGATED.items():
         sub.add_parser(name, help=text, add_help=False)
@@ -128,7 +131,29 @@ def build_parser() -> argparse.ArgumentParser:
     )
     cp.add_argument("--out", required=True)
     cp.add_argument(
-        "--jobs", type=POSITIVE, default=None, help="parallel training processes (default: CPU cores)"
+        "--jobs",
+        type=POSITIVE,
+        default=None,
+        help="parallel training processes (default: CPU cores); with --backend ray and no --address: "
+        "the CPUs of the local Ray instance",
+    )
+    cp.add_argument(
+        "--backend",
+        choices=("local", "ray"),
+        default="local",
+        help="where the runs train: local processes, or one Ray task per run (pip install 'sb3-rirl[ray]')",
+    )
+    cp.add_argument(
+        "--address",
+        default=None,
+        help="Ray cluster to run on ('auto': the one `ray start` began here; default: a new local instance); "
+        "OUT must be on storage every node sees",
+    )
+    cp.add_argument(
+        "--ray-cpus", type=_ray_amount, default=None, help="CPUs each run asks Ray for (default 1)"
+    )
+    cp.add_argument(
+        "--ray-gpus", type=_ray_amount, default=None, help="GPUs each run asks Ray for (default 0)"
     )
     cp.add_argument("--eval-episodes", type=POSITIVE, default=200)
     cp.add_argument("--eval-seed", type=SEED, default=10_000)
@@ -172,6 +197,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     export.build_parser(
         sub.add_parser("export", help="the deterministic recurrent actor as ONNX (onnxruntime)")
+    )
+    from sb3_rirl.experiments import agents, showcase
+
+    agents.build_parser(sub.add_parser("agents", help="the trained agents: list, pack a run, check"))
+    showcase.build_parser(
+        sub.add_parser("demo", help="the shipped agents side by side: table, Fig 8, GIFs (make demo)")
     )
     return parser
 
@@ -244,9 +275,25 @@ def _render(args: argparse.Namespace) -> int:
     return 0
 
 
+def _ray_amount(text: str) -> float:
+    """A Ray resource request: a number >= 0 (fractions allowed, e.g. 0.5 GPUs)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = -1.0
+    if not 0 <= value < float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a number >= 0, got {text!r}")
+    return value
+
+
 def _compare(args: argparse.Namespace) -> int:
     from sb3_rirl.experiments import compare, report
 
+    if args.backend != "ray":
+        ray_flags = {"--address": args.address, "--ray-cpus": args.ray_cpus, "--ray-gpus": args.ray_gpus}
+        given = [flag for flag, value in ray_flags.items() if value is not None]
+        if given:
+            raise ValueError(f"{', '.join(given)} need(s) --backend ray")
     paths = compare.compare(
         args.env,
         args.algos,
@@ -266,6 +313,11 @@ def _compare(args: argparse.Namespace) -> int:
         eval_freq=args.eval_freq,
         curve_episodes=args.curve_episodes,
         checkpoint_freq=args.checkpoint_freq,
+        backend=args.backend,
+        address=args.address,
+        ray_cpus=1 if args.ray_cpus is None else args.ray_cpus,
+        ray_gpus=0 if args.ray_gpus is None else args.ray_gpus,
+        command=getattr(args, "invocation", None),
     )
     print(Path(paths[report.TABLE]).read_text())
     for name, path in paths.items():
@@ -287,6 +339,18 @@ def _export(args: argparse.Namespace) -> int:
     return export.run(args)
 
 
+def _agents(args: argparse.Namespace) -> int:
+    from sb3_rirl.experiments import agents
+
+    return agents.run(args)
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from sb3_rirl.experiments import showcase
+
+    return showcase.run(args)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``rirl`` console script."""
     os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")  # highway-env draws nothing under "dummy"
@@ -297,6 +361,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if argv and argv[0] in DELEGATED:
         return _delegate(argv[0], argv[1:])
     args = build_parser().parse_args(argv)
+    args.invocation = shlex.join(["rirl", *argv])
     try:
         commands = {
             "evaluate": _evaluate,
@@ -304,9 +369,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             "compare": _compare,
             "plot": _plot,
             "export": _export,
+            "agents": _agents,
+            "demo": _demo,
         }
         return commands[args.command](args)
-    except (ValueError, FileNotFoundError, ImportError) as err:
+    except (ValueError, FileNotFoundError, FileExistsError, ImportError) as err:
         print(f"rirl {args.command}: error: {err}", file=sys.stderr)
         return 2
 

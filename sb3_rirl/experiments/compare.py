@@ -35,6 +35,7 @@ import math
 import multiprocessing
 import os
 import shutil
+import sys
 import threading
 import time
 from collections.abc import Sequence
@@ -45,6 +46,7 @@ from typing import Any
 
 from sb3_rirl.algos import ALGOS
 from sb3_rirl.experiments import checkpoints, evaluation, zoo
+from sb3_rirl.experiments.agents import source_commit
 from sb3_rirl.experiments.report import (
     CDF_METRICS,
     CURVE_FIGURE,
@@ -265,7 +267,12 @@ def train_and_evaluate(
     wall = manager.wall_time_s()  # of every attempt, up to the checkpoint each later one resumed from
     train_rows = read_monitor(Path(manager.save_path))
     _write_rows(folder / "train_episodes.csv", train_rows)
-    trained = {"spec": spec.fingerprint(), "wall_time_s": wall, "timesteps": int(model.num_timesteps)}
+    trained = {
+        "spec": spec.fingerprint(),
+        "wall_time_s": wall,
+        "timesteps": int(model.num_timesteps),
+        "commit": source_commit(),  # of the code that trained it (None outside a git checkout)
+    }
     if manager.resumed_from is not None:
         trained["resumed_from"] = manager.resumed_from
     _write_json(folder / "trained.json", trained)
@@ -427,17 +434,137 @@ def worker_pool(jobs: int) -> ProcessPoolExecutor:
     )
 
 
+BACKENDS = ("local", "ray")
+#: how often Ray starts a run again whose worker died (killed, out of memory, node lost); each new attempt
+#: continues from the run's latest checkpoint. A run that raises is not retried (retry_exceptions=False).
+RAY_MAX_RETRIES = 3
+
+
+def import_ray() -> Any:
+    """``ray``, or an ImportError that says how to install it (an optional extra)."""
+    try:
+        import ray
+    except ImportError as err:
+        raise ImportError(
+            "the Ray backend needs Ray, an optional dependency: pip install 'sb3-rirl[ray]'"
+        ) from err
+    return ray
+
+
+def check_backend(backend: str, address: str | None, ray_cpus: float, ray_gpus: float) -> None:
+    """Refuse an unknown backend, an address without Ray, bad resource requests and a missing Ray."""
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")
+    if address is not None and backend != "ray":
+        raise ValueError("an address is for the Ray backend only (backend='ray')")
+    for name, value in (("ray_cpus", ray_cpus), ("ray_gpus", ray_gpus)):
+        if isinstance(value, bool) or not isinstance(value, int | float) or not 0 <= value < math.inf:
+            raise ValueError(f"{name} must be a number >= 0, got {value!r}")
+    if backend == "ray":
+        import_ray()
+
+
+def _ray_fits(ray: Any, cpus: float, gpus: float) -> bool:
+    """Whether some alive node of the Ray cluster has ``cpus`` CPUs and ``gpus`` GPUs (one run's request)."""
+    return any(
+        node.get("Alive", True)
+        and node["Resources"].get("CPU", 0) >= cpus
+        and node["Resources"].get("GPU", 0) >= gpus
+        for node in ray.nodes()
+    )
+
+
+def _run_on_ray(
+    todo: Sequence[RunSpec],
+    out: Path,
+    checkpoint_freq: int,
+    cpus: int,
+    address: str | None,
+    ray_cpus: float,
+    ray_gpus: float,
+    report: Any,
+    start: Any,
+) -> None:
+    """Every spec of ``todo`` as a Ray task (``ray_cpus`` CPUs, ``ray_gpus`` GPUs each) running
+    :func:`train_and_evaluate`; ``report(spec, info)`` as each finishes. Ray is initialised here unless it
+    already is: a new local instance of ``cpus`` CPUs for ``address=None`` and no ``RAY_ADDRESS``, else a
+    connection to that cluster; either is shut down (disconnected) at the end, a caller's Ray never."""
+    ray = import_ray()
+    owned = not ray.is_initialized()
+    if owned:
+        address = address or os.environ.get("RAY_ADDRESS") or None
+        if address is None:  # "local": a new instance even where `ray start` began one
+            ray.init(address="local", num_cpus=cpus, ignore_reinit_error=True)
+        else:
+            ray.init(address=address, ignore_reinit_error=True)
+    pending: list[Any] = []
+    try:
+        if not _ray_fits(ray, ray_cpus, ray_gpus):
+            need = f"{ray_cpus:g} CPU(s) and {ray_gpus:g} GPU(s)"
+            if owned and address is None:
+                raise ValueError(f"no node of the local Ray instance has the {need} a run asks for")
+            print(
+                f"warning: no Ray node has the {need} a run asks for yet (waiting for one)", file=sys.stderr
+            )
+        # Ray hides no GPU from a task that asks for none: hide them here, or "auto" would pick GPU 0
+        hide_gpus = {} if ray_gpus else {"runtime_env": {"env_vars": {"CUDA_VISIBLE_DEVICES": ""}}}
+        task = ray.remote(
+            num_cpus=ray_cpus,
+            num_gpus=ray_gpus,
+            max_retries=RAY_MAX_RETRIES,
+            retry_exceptions=False,
+            **hide_gpus,
+        )(train_and_evaluate)
+        folder = str(out.absolute())  # the same path on every node (a shared filesystem)
+        specs = {
+            task.options(name=f"rirl compare {spec.name}").remote(spec, folder, checkpoint_freq): spec
+            for spec in todo
+        }
+        pending = list(specs)
+        start(f"training (Ray, {ray.cluster_resources().get('CPU', 0):g} CPUs)")
+        error: BaseException | None = None
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            for ref in done:
+                try:
+                    info = ray.get(ref)
+                except ray.exceptions.RayTaskError as err:  # the run raised: the others go on, as locally
+                    error = error or (err.cause if isinstance(err.cause, BaseException) else err)
+                    continue
+                report(specs[ref], info)
+        if error is not None:
+            raise error
+    finally:
+        for ref in pending:  # stopped early (Ctrl-C, a Ray error): no run may go on writing its folder
+            with contextlib.suppress(Exception):
+                ray.cancel(ref, force=True)
+        if owned:
+            ray.shutdown()
+
+
 def run_specs(
     specs: Sequence[RunSpec],
     out: str | os.PathLike,
     jobs: int | None = None,
     progress: bool = True,
     checkpoint_freq: int = checkpoints.CHECKPOINT_FREQ,
+    backend: str = "local",
+    address: str | None = None,
+    ray_cpus: float = 1,
+    ray_gpus: float = 0,
 ) -> list[RunSpec]:
-    """Train and test every spec not already done (``jobs`` parallel processes); returns those it ran.
+    """Train and test every spec not already done; returns those it ran.
+
+    ``backend="local"``: ``jobs`` parallel processes (default: the CPU cores). ``backend="ray"``: one Ray
+    task per run asking for ``ray_cpus`` CPUs and ``ray_gpus`` GPUs, on the Ray this process already
+    initialised, else on the cluster at ``address`` (or ``$RAY_ADDRESS``; ``"auto"``: the one ``ray
+    start`` began on this machine), else on a new local instance of ``jobs`` CPUs; ``out`` must be on a
+    filesystem every node sees under the same path. A run whose worker dies is started again by Ray
+    (up to :data:`RAY_MAX_RETRIES` times) and continues from its latest checkpoint.
 
     Unfinished trainings that left a checkpoint continue from it (``checkpoint_freq``: env steps between
     two checkpoints, 0 for none)."""
+    check_backend(backend, address, ray_cpus, ray_gpus)
     out = Path(out)
     todo = [s for s in specs if not is_done(out, s)]
     skipped = len(specs) - len(todo)
@@ -451,12 +578,16 @@ def run_specs(
         print(f"{resumed} unfinished run(s) resumed from their checkpoints")
     if not todo:
         return []
-    jobs = max(1, min(jobs or os.cpu_count() or 1, len(todo)))
+    cpus = jobs or os.cpu_count() or 1  # of a local Ray instance (idle ones cost nothing)
+    jobs = max(1, min(cpus, len(todo)))
     bar = None
-    if progress:
-        from tqdm.auto import tqdm
 
-        bar = tqdm(total=len(todo), desc=f"training ({jobs} process{'es' if jobs > 1 else ''})", unit="run")
+    def start(desc: str) -> None:
+        nonlocal bar
+        if progress:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=len(todo), desc=desc, unit="run")
 
     def report(spec: RunSpec, info: dict[str, Any]) -> None:
         if bar is None:
@@ -471,10 +602,14 @@ def run_specs(
         bar.update(1)
 
     try:
-        if jobs == 1:
+        if backend == "ray":
+            _run_on_ray(todo, out, checkpoint_freq, cpus, address, ray_cpus, ray_gpus, report, start)
+        elif jobs == 1:
+            start("training (1 process)")
             for spec in todo:
                 report(spec, train_and_evaluate(spec, out, checkpoint_freq))
         else:
+            start(f"training ({jobs} processes)")
             with worker_pool(jobs) as pool:
                 futures = {
                     pool.submit(train_and_evaluate, spec, str(out), checkpoint_freq): spec for spec in todo
@@ -568,13 +703,21 @@ def compare(
     jobs: int | None = None,
     progress: bool = True,
     checkpoint_freq: int = checkpoints.CHECKPOINT_FREQ,
+    backend: str = "local",
+    address: str | None = None,
+    ray_cpus: float = 1,
+    ray_gpus: float = 0,
+    command: str | None = None,
     **spec_kwargs: Any,
 ) -> dict[str, Path]:
-    """The whole comparison: specs, training (resumable: a checkpoint every ``checkpoint_freq`` env steps),
-    merged CSVs, figures and table; returns the artefacts."""
+    """The whole comparison: specs, training (resumable: a checkpoint every ``checkpoint_freq`` env steps;
+    on local processes or Ray, see :func:`run_specs`), merged CSVs, figures and table; returns the artefacts.
+
+    ``command`` (the command line, if any) is kept in ``compare.json`` for the provenance of its runs."""
     out = Path(out)
     if isinstance(checkpoint_freq, bool) or not isinstance(checkpoint_freq, int) or checkpoint_freq < 0:
         raise ValueError(f"checkpoint_freq must be an integer >= 0 (0: none), got {checkpoint_freq!r}")
+    check_backend(backend, address, ray_cpus, ray_gpus)  # a missing Ray fails before any file changes
     specs = make_specs(env_id, algos, seeds, timesteps, **spec_kwargs)
     out.mkdir(parents=True, exist_ok=True)
     settings = {
@@ -583,11 +726,13 @@ def compare(
         "seeds": sorted({s.seed for s in specs}),
         "runs": [s.fingerprint() for s in specs],
     }
+    if command:
+        settings["command"] = command
     if not all(is_done(out, s) for s in specs):
         # the merged tables describe finished runs only: none may stand beside runs about to change
         for name in (*MERGED, *FIGURES, CURVE_FIGURE, TABLE, *(c[1] for c in CDF_METRICS)):
             (out / name).unlink(missing_ok=True)
     _write_json(out / "compare.json", settings)
-    run_specs(specs, out, jobs, progress, checkpoint_freq)
+    run_specs(specs, out, jobs, progress, checkpoint_freq, backend, address, ray_cpus, ray_gpus)
     collect(out, specs)
     return plot(out)

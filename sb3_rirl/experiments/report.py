@@ -142,7 +142,7 @@ def plot(out: str | os.PathLike) -> dict[str, Path]:
         plt.close(fig)
         paths[name] = out / name
 
-    name, path = _cdf_figure(plt, out, test, algos, title)
+    name, path = cdf_figure(plt, out, test, algos, title)
     paths[name] = path
     if (out / "curves.csv").is_file():
         curves = read_rows(out / "curves.csv")
@@ -210,15 +210,15 @@ def curve_figure(
     return path
 
 
-def _has_values(test: list[dict[str, Any]], key: str) -> bool:
+def has_values(test: list[dict[str, Any]], key: str) -> bool:
     return any(isinstance(r.get(key), (int, float)) and not math.isnan(r[key]) for r in test)
 
 
-def _cdf_figure(
+def cdf_figure(
     plt: Any, out: Path, test: list[dict[str, Any]], algos: Sequence[str], title: str
 ) -> tuple[str, Path]:
     """Fig 8: CDF over the test episodes of the first :data:`CDF_METRICS` entry with data, per mode."""
-    key, name, xlabel, what = next((c for c in CDF_METRICS if _has_values(test, c[0])), CDF_METRICS[0])
+    key, name, xlabel, what = next((c for c in CDF_METRICS if has_values(test, c[0])), CDF_METRICS[0])
     modes = [m for m in evaluation.MODES if any(r["mode"] == m for r in test)] or ["expert"]
     fig, axes = plt.subplots(1, len(modes), figsize=(6 * len(modes), 4.5), squeeze=False)
     for ax, mode in zip(axes[0], modes, strict=True):
@@ -303,7 +303,7 @@ def write_table(out: Path, test: list[dict[str, Any]], runs: list[dict[str, Any]
     """
     lines = [f"# Comparison on {title}", ""]
     n_eval = len({r["episode"] for r in test})
-    store = _has_values(test, "tags_total")
+    store = has_values(test, "tags_total")
     if store:
         lines.append(
             f"{n_eval} test episodes per run; values are mean ± std over seeds of each seed's summary "

@@ -10,6 +10,11 @@ translates our adversarial keys in ``_preprocess_hyperparams``, which both norma
 ``-optimize`` go through (see :func:`translate_adversarial`). The ``config.yml`` rl-zoo3 saves keeps the
 keys as written.
 
+Hyperparameter search. :func:`register` installs the samplers of :mod:`sb3_rirl.hyperparams.samplers`; the
+ExperimentManager lets them merge the trial's ``policy_kwargs`` / ``discriminator_kwargs`` into the YAML
+entry's (``objective``), applies ``--trial-id`` the same way (``read_hyperparameters``), and creates a
+shared ``--storage`` study before the workers open it (``hyperparameters_optimization``).
+
 Resumable runs. With ``checkpoint_freq`` > 0 the ExperimentManager adds a :class:`ResumableCheckpoint`
 callback: every ``checkpoint_freq`` env steps, at a rollout boundary, it writes the model (SB3 ``save``: the
 policy, the discriminator and their optimizers), the ``VecNormalize`` statistics (``VecNormalize.save``) and
@@ -29,6 +34,7 @@ import os
 import shutil
 import sys
 import time
+from collections import OrderedDict
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -258,7 +264,15 @@ def _zoo_exp_manager() -> type[ZooExperimentManager]:
         def read_hyperparameters(self):
             if self.config.endswith((".yml", ".yaml")):
                 read_hyperparams_file(self.config)  # malformed files get an error naming the problem
-            hyperparams, saved = super().read_hyperparameters()
+            # ``--trial-id``: applied here, not by rl-zoo3 (which replaces the YAML's policy_kwargs and cannot
+            # load trial 0): merged into the entry as in the trial itself (see sb3_rirl.hyperparams.samplers)
+            trial_id, self.trial_id = self.trial_id, None
+            try:
+                hyperparams, saved = super().read_hyperparameters()
+            finally:
+                self.trial_id = trial_id
+            if self.storage and self.study_name and trial_id is not None:
+                hyperparams, saved = self._with_trial(hyperparams, trial_id)
             self._saved_hyperparams = copy.deepcopy(dict(saved))  # rl-zoo3 edits some values in place
             if self._resume is not None:
                 before = self._resume["settings"]["hyperparams"]
@@ -269,6 +283,31 @@ def _zoo_exp_manager() -> type[ZooExperimentManager]:
                         f"({', '.join(changed)}); train a new run without --resume"
                     )
             return hyperparams, saved
+
+        def _with_trial(
+            self, hyperparams: dict[str, Any], trial_id: int
+        ) -> tuple[dict[str, Any], dict[str, Any]]:
+            from sb3_rirl.hyperparams.samplers import apply_trial
+
+            assert self.storage is not None and self.study_name is not None
+            print(f"Loading trial {trial_id} of the optuna study {self.study_name!r}")
+            custom = self.custom_hyperparams or {}
+            trial = self.load_trial(self.storage, self.study_name, trial_id)
+            hyperparams = apply_trial(hyperparams, {k: v for k, v in trial.items() if k not in custom})
+            return hyperparams, OrderedDict(sorted(hyperparams.items()))  # -params keep precedence
+
+        def objective(self, trial: Any) -> float:
+            from sb3_rirl.hyperparams.samplers import fixed_hyperparameters
+
+            with fixed_hyperparameters(self._hyperparams):  # the sampled mappings update the entry's
+                return super().objective(trial)
+
+        def hyperparameters_optimization(self) -> None:
+            if self.storage is not None and self.study_name is not None and not self.storage.endswith(".log"):
+                from sb3_rirl.hyperparams.samplers import create_shared_study
+
+                create_shared_study(self.storage, self.study_name)  # workers starting together on a new RDB
+            super().hyperparameters_optimization()
 
         def _preprocess_hyperparams(self, hyperparams: dict[str, Any]):
             result = super()._preprocess_hyperparams(translate_adversarial(self.algo, hyperparams))
@@ -416,34 +455,6 @@ def _zoo_exp_manager() -> type[ZooExperimentManager]:
 experiment_manager_class = functools.cache(_zoo_exp_manager)
 
 
-# ----------------------------------------------------------------------------------------- optuna samplers
-def _adversarial_sampler(base: str, sample_mu: bool):
-    def sample(trial: Any, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
-        from rl_zoo3.hyperparams_opt import HYPERPARAMS_SAMPLER
-
-        params = HYPERPARAMS_SAMPLER[base](trial, n_actions, n_envs, additional_args)
-        if sample_mu:
-            params["mu"] = trial.suggest_float("mu", 0.0, 1.0)
-        params["reward_form"] = trial.suggest_categorical("reward_form", ["log_d", "neg_log_1m_d", "logit"])
-        return params
-
-    return sample
-
-
-def _adversarial_converter(sampled_params: dict[str, Any]) -> dict[str, Any]:
-    from rl_zoo3.hyperparams_opt import convert_onpolicy_params
-
-    return convert_onpolicy_params(sampled_params)  # mu / reward_form pass through unchanged
-
-
-_SAMPLER_BASE = {
-    "rirl": ("ppo_lstm", True),
-    "rirl_tuned": ("ppo_lstm", True),
-    "iadrl": ("ppo", True),
-    "gail": ("ppo", False),
-}
-
-
 # ------------------------------------------------------------------------------------------- registration
 def register_envs() -> None:
     """Register rl-zoo3's NoVel ids and our store and racetrack ids with gymnasium (idempotent); their
@@ -463,14 +474,13 @@ def register() -> None:
     import rl_zoo3.train
     from rl_zoo3 import hyperparams_opt, utils
 
+    from sb3_rirl.hyperparams.samplers import register_samplers
+
     register_envs()
     for name, cls in ALGOS.items():
         if name not in utils.ALGOS or name in ADVERSARIAL_ALGOS:
             utils.ALGOS[name] = cls
-    for name, (base, sample_mu) in _SAMPLER_BASE.items():
-        if name in utils.ALGOS:
-            hyperparams_opt.HYPERPARAMS_SAMPLER[name] = _adversarial_sampler(base, sample_mu)
-            hyperparams_opt.HYPERPARAMS_CONVERTER[name] = _adversarial_converter
+    register_samplers(hyperparams_opt.HYPERPARAMS_SAMPLER, hyperparams_opt.HYPERPARAMS_CONVERTER)
     # mypy forbids assigning to a class name; replacing rl-zoo3's class in its train module is the point
     rl_zoo3.train.ExperimentManager = experiment_manager_class()  # type: ignore[misc]
 
@@ -554,6 +564,19 @@ def split_checkpoint_args(argv: Sequence[str]) -> tuple[int, str | None, list[st
     return freq, known.resume, rest
 
 
+def with_default_agents(argv: Sequence[str]) -> list[str]:
+    """``enjoy`` arguments with ``-f`` defaulting to the shipped agents (``./trained-agents``, else the one
+    beside this package in a source checkout) instead of rl-zoo3's ``rl-trained-agents`` (nothing is
+    downloaded)."""
+    argv = list(argv)
+    if any(a in ("-f", "--folder") or a.startswith("--folder=") for a in argv):
+        return argv
+    for folder in (Path("trained-agents"), Path(__file__).resolve().parents[2] / "trained-agents"):
+        if folder.is_dir():
+            return [*argv, "-f", str(folder)]
+    return argv
+
+
 def run_zoo(entry: str, argv: Sequence[str] | None = None, prog: str | None = None) -> None:
     """Run ``rl_zoo3.<entry>.<entry>()`` on ``argv`` (default ``sys.argv[1:]``) after :func:`register`.
 
@@ -578,6 +601,8 @@ def run_zoo(entry: str, argv: Sequence[str] | None = None, prog: str | None = No
         # rl_zoo3.train builds the manager itself: our settings travel as class attributes of a subclass
         bound: Any = type(manager.__name__, (manager,), {"checkpoint_freq": freq, "resume": resume})
         rl_zoo3.train.ExperimentManager = bound  # type: ignore[misc]
+    if entry == "enjoy":
+        argv = with_default_agents(argv)
     sys.argv = [prog or f"python -m sb3_rirl.{entry}", *argv]
     before = _folders(_log_folder(argv)) if entry == "train" else set()
     try:

@@ -71,7 +71,10 @@ def train_twin_expert(
     model = PPO(env=env, seed=seed, verbose=0, **ZooExperimentManager._preprocess_schedules(hp))
     model.learn(steps)
     path.parent.mkdir(parents=True, exist_ok=True)
-    model.save(path)
+    # written whole, then renamed: processes training the same expert at once never read half a file
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.zip")
+    model.save(tmp)
+    os.replace(tmp, path)
     env.close()
     return path
 

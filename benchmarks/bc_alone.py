@@ -1,0 +1,122 @@
+"""Behaviour cloning alone, from the privileged (``scripted``) or the observation-consistent (``explorer``)
+store expert: the packaged ``rirl`` policy (LSTM) warm-started on N demonstration episodes, no RL step.
+
+Same policy, same number of demonstration episodes, same BC settings (``bc_warm_start`` defaults: 50
+epochs over whole episodes, 8 per batch, lr 1e-3); only the expert that recorded the demonstrations
+differs. Test: the comparisons' episodes (seeds ``eval_seed ..``), both modes::
+
+    python benchmarks/bc_alone.py --env RFIDStoreSmall-v0 --experts scripted explorer --seeds 0 1 2 \\
+        --demo-episodes 50 --eval-episodes 200 --out docs/results/bc_alone
+
+Writes ``OUT/bc_alone.csv`` (one row per expert, seed, mode) and prints a markdown table (mean ± 95 %
+interval over seeds).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--env", default="RFIDStoreSmall-v0")
+    parser.add_argument("--experts", nargs="+", default=["scripted", "explorer"])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--demo-episodes", type=int, default=50)
+    parser.add_argument("--eval-episodes", type=int, default=200)
+    parser.add_argument("--eval-seed", type=int, default=10_000)
+    parser.add_argument("--out", default="runs/bc_alone")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+
+    from rl_zoo3.exp_manager import ExperimentManager
+
+    from sb3_rirl.envs import make_store_vec_env
+    from sb3_rirl.experiments import evaluation, zoo
+    from sb3_rirl.experiments.report import t_quantile_975
+    from sb3_rirl.hyperparams import load_hyperparams
+    from sb3_rirl.rirl import RIRL
+
+    zoo.register()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "bc_alone.csv"
+    done = {}
+    if path.is_file():  # resumable: finished (expert, seed) pairs are kept
+        with open(path) as f:
+            for row in csv.DictReader(f):
+                done.setdefault((row["expert"], int(row["seed"])), []).append(row)
+    rows = [r for v in done.values() for r in v]
+    hp = zoo.translate_adversarial("rirl", load_hyperparams("rirl", args.env))
+    for key in ("n_timesteps", "normalize", "n_envs", "policy"):
+        hp.pop(key, None)
+    hp["policy_kwargs"] = (
+        eval(hp["policy_kwargs"]) if isinstance(hp.get("policy_kwargs"), str) else hp.get("policy_kwargs")
+    )  # noqa: S307
+    hp = ExperimentManager._preprocess_schedules(hp)
+    hp["n_demo_episodes"] = args.demo_episodes
+    for expert in args.experts:
+        for seed in args.seeds:
+            if (expert, seed) in done:
+                continue
+            env = make_store_vec_env(args.env, n_envs=8, seed=seed)
+            model = RIRL(
+                "MlpLstmPolicy", env, seed=seed, demo_expert=expert, bc_warm_start=True, verbose=0, **hp
+            )
+            start = time.time()
+            model.learn(0)  # _setup_learn records the demonstrations and runs the warm start; no rollout
+            bc_s = time.time() - start
+            _, summaries = evaluation.evaluate(
+                model, args.env, args.eval_episodes, args.eval_seed, with_expert=True
+            )
+            for mode in evaluation.MODES:
+                s = summaries[mode]
+                rows.append(
+                    {
+                        "expert": expert,
+                        "seed": seed,
+                        "mode": mode,
+                        "full_scan_rate": s["full_scan_rate"],
+                        "mean_unscanned_pct": s["mean_unscanned_pct"],
+                        "median_steps": s["median_steps"],
+                        "efficiency_vs_expert": s["efficiency_vs_expert"],
+                        "collisions_per_1000_steps": s["collisions_per_1000_steps"],
+                        "bc_seconds": round(bc_s, 1),
+                    }
+                )
+            with open(path, "w", newline="") as f:
+                writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+                writer.writeheader()
+                writer.writerows(rows)
+            print(json.dumps(rows[-2:]), flush=True)
+            env.close()
+    print(
+        "\n| demonstrations from | mode | seeds | full-scan % | mean unscanned % | median steps | collisions / 1k |"
+    )
+    print("|---|---|---|---|---|---|---|")
+    for expert in args.experts:
+        for mode in evaluation.MODES:
+            mine = [r for r in rows if r["expert"] == expert and r["mode"] == mode]
+            if not mine:
+                continue
+
+            def cell(key: str, scale: float = 1.0, rows=mine) -> str:
+                v = np.array([float(r[key]) for r in rows]) * scale
+                half = t_quantile_975(len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v)) if len(v) > 1 else 0.0
+                return f"{v.mean():.1f} ± {half:.1f} ({' / '.join(f'{x:.0f}' for x in v)})"
+
+            print(
+                f"| {expert} | {mode} | {len(mine)} | {cell('full_scan_rate', 100)} | {cell('mean_unscanned_pct')} "
+                f"| {cell('median_steps')} | {cell('collisions_per_1000_steps')} |"
+            )
+
+
+if __name__ == "__main__":
+    main()

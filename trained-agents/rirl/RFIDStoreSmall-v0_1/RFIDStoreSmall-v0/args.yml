@@ -1,0 +1,21 @@
+!!python/object/apply:collections.OrderedDict
+- - - algo
+    - rirl
+  - - conf_file
+    - /work/wt_c/sb3_rirl/hyperparams/rirl.yml
+  - - env
+    - RFIDStoreSmall-v0
+  - - env_kwargs
+    - null
+  - - eval_env_kwargs
+    - null
+  - - hyperparams
+    - null
+  - - log_folder
+    - /work/runs/small_1m_rirl_gp/runs/rirl/seed_0/zoo
+  - - n_timesteps
+    - 1000000
+  - - seed
+    - 0
+  - - tensorboard_log
+    - ''

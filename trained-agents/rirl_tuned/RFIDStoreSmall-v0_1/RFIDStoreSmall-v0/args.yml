@@ -1,0 +1,21 @@
+!!python/object/apply:collections.OrderedDict
+- - - algo
+    - rirl_tuned
+  - - conf_file
+    - /work/wt_b/sb3_rirl/hyperparams/rirl_tuned.yml
+  - - env
+    - RFIDStoreSmall-v0
+  - - env_kwargs
+    - null
+  - - eval_env_kwargs
+    - null
+  - - hyperparams
+    - null
+  - - log_folder
+    - /work/runs/small_1m_tuned/runs/rirl_tuned/seed_1/zoo
+  - - n_timesteps
+    - 1000000
+  - - seed
+    - 1
+  - - tensorboard_log
+    - ''
