@@ -10,18 +10,40 @@ path (sb3-contrib's loop vs :func:`sb3_rirl.networks.recurrent.process_sequence`
     python benchmarks/train_speed.py --env CartPoleNoVel-v1 --rollouts 1 --algos recurrent_ppo recurrent_ppo_fast
 
 RIRL and IADRL are included when ``sb3_rirl`` provides them. Timings on a shared machine are noisy.
+
+``--packaged``: the packaged configurations side by side instead of one hand-set config. Every algorithm
+is built from its packaged YAML entry for ``--env`` (``sb3_rirl.hyperparams.load_hyperparams``, adversarial
+keys through ``translate_adversarial``, ``policy_kwargs`` eval'd and schedules made as rl-zoo3 does;
+n_timesteps / normalize / n_envs are dropped, the policy is the entry's), on
+``make_store_vec_env(env_id, n_envs=N, seed=seed)`` for every N of ``--n-envs-list``. ``recurrent_ppo_stock``
+is sb3-contrib's own RecurrentPPO with sb3-contrib's own ``MlpLstmPolicy`` and the hyperparameters of the
+packaged ``ppo_lstm`` entry: the reference of the "x stock" column. Each (algo, n_envs) runs in a fresh
+``spawn`` process (``--no-subprocess`` runs them in this one): ``--warmup`` untimed rollouts (they record the
+demonstrations), then ``--rollouts`` timed rollouts+updates; fps = env steps / wall seconds of the timed
+part (CPU fps beside it). ``--rss`` adds each measurement's peak RSS. ``--n-steps`` / ``--batch-size`` /
+``--n-epochs`` / ``--demo-episodes`` override the YAML (smoke tests only: the figures are then not the
+packaged configuration's).
+
+    python benchmarks/train_speed.py --packaged --env RFIDStoreMedium-v0 --algos recurrent_ppo_stock ppo_lstm rirl rirl_tuned iadrl --n-envs-list 8 16 32 64 --rollouts 2
+    python benchmarks/train_speed.py --packaged --env RFIDStore-v0 --algos rirl --n-envs-list 16 --rollouts 1 --rss
+    python benchmarks/train_speed.py --packaged --env RFIDStoreSmall-v0 --algos recurrent_ppo_stock rirl iadrl --n-envs-list 2 --warmup 1 --rollouts 1 --n-steps 32 --batch-size 32 --demo-episodes 2 --rss  # smoke test
 """
 
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import contextlib
 import copy
 import functools
 import importlib
+import multiprocessing
 import os
 import platform
+import resource
+import sys
 import time
+import traceback
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -42,6 +64,7 @@ from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import VecEnv
 from torch import nn
 
+from sb3_rirl.algos import ADVERSARIAL_ALGOS, get_algo
 from sb3_rirl.experts import get_expert
 from sb3_rirl.networks.policies import PAPER_POLICY_KWARGS, MlpLstmPolicy, MultiInputLstmPolicy
 from sb3_rirl.networks.recurrent import (
@@ -61,6 +84,19 @@ ALGO_NAMES = [
     "iadrl",
 ]
 BASELINE = "recurrent_ppo"
+
+#: ``--packaged``: the packaged configurations; ``recurrent_ppo_stock`` is sb3-contrib's RecurrentPPO + policy
+#: with the ``ppo_lstm`` entry's hyperparameters
+PACKAGED_ALGO_NAMES = ["recurrent_ppo_stock", "ppo_lstm", "rirl", "rirl_tuned", "iadrl"]
+PACKAGED_BASELINE = "recurrent_ppo_stock"
+#: the packaged entry each benchmark name reads
+PACKAGED_SOURCE = {"recurrent_ppo_stock": "ppo_lstm"}
+#: entry keys that are not constructor arguments (the policy is passed positionally)
+PACKAGED_DROPPED_KEYS = ("n_timesteps", "normalize", "n_envs", "policy")
+#: the issue's targets, on wall fps at the same n_envs
+RIRL_VS_STOCK_TARGET = 3.0
+RIRL_VS_IADRL_TARGET = 0.6
+RSS_TARGET_MIB = 2048.0
 
 
 def find_algorithm(name: str) -> type[BaseAlgorithm] | None:
@@ -139,10 +175,13 @@ clock = time.process_time
 
 
 class PhaseTimer:
-    """CPU seconds in the model's collect_rollouts, the base class's collection inside it, and train."""
+    """CPU seconds in the model's collect_rollouts, the base class's collection inside it, and train (and the
+    auxiliary behaviour-cloning updates inside train, for models that have them)."""
 
     def __init__(self) -> None:
-        self.seconds = {"collect": 0.0, "base_collect": 0.0, "train": 0.0}
+        self.seconds = {"collect": 0.0, "base_collect": 0.0, "train": 0.0, "bc": 0.0}
+        #: episode starts in the rollouts collected (the steps where the stock LSTM loop is triggered)
+        self.episode_starts = 0
 
     def wrap(self, key: str, fn: Callable) -> Callable:
         @functools.wraps(fn)
@@ -165,13 +204,25 @@ class PhaseTimer:
         base = RecurrentPPO if isinstance(model, RecurrentPPO) else OnPolicyAlgorithm
         original = base.__dict__["collect_rollouts"]
         base.collect_rollouts = self.wrap("base_collect", original)
-        model.collect_rollouts = self.wrap("collect", model.collect_rollouts)
+        timed_collect = self.wrap("collect", model.collect_rollouts)
+
+        def collect(env: VecEnv, callback: Any, rollout_buffer: Any, n_rollout_steps: int) -> bool:
+            complete = timed_collect(env, callback, rollout_buffer, n_rollout_steps)
+            self.episode_starts += int(np.sum(rollout_buffer.episode_starts))
+            return complete
+
+        model.collect_rollouts = collect
         model.train = self.wrap("train", model.train)
+        has_bc = hasattr(model, "train_behavior_cloning")
+        if has_bc:
+            model.train_behavior_cloning = self.wrap("bc", model.train_behavior_cloning)
         try:
             yield self
         finally:
             base.collect_rollouts = original
             del model.collect_rollouts, model.train
+            if has_bc:
+                del model.train_behavior_cloning
 
 
 def discriminator_seconds(model: BaseAlgorithm) -> float | None:
@@ -183,40 +234,255 @@ def discriminator_seconds(model: BaseAlgorithm) -> float | None:
     return None
 
 
+def timed_learning(model: BaseAlgorithm, rollout_steps: int, warmup: int, rollouts: int) -> dict[str, Any]:
+    """``warmup`` untimed rollouts+updates (``model.learn``), then ``rollouts`` timed ones (``learn`` continued
+    with ``reset_num_timesteps=False``): CPU/wall fps of the timed part and where its time went."""
+    start = time.perf_counter()
+    model.learn(warmup * rollout_steps)
+    warmup_wall = time.perf_counter() - start
+    disc_before = discriminator_seconds(model)
+    timer = PhaseTimer()
+    with timer.attach(model):
+        start, start_cpu = time.perf_counter(), clock()
+        model.learn(rollouts * rollout_steps, reset_num_timesteps=False)
+        wall, cpu = time.perf_counter() - start, clock() - start_cpu
+    disc_after = discriminator_seconds(model)
+    seconds = timer.seconds
+    return {
+        "fps": rollouts * rollout_steps / cpu,
+        "wall_fps": rollouts * rollout_steps / wall,
+        "cpu": cpu,
+        "wall": wall,
+        "warmup": warmup_wall,
+        "env_collect": seconds["base_collect"],
+        "added_after_collect": seconds["collect"] - seconds["base_collect"],
+        "train": seconds["train"],
+        "bc": seconds["bc"],
+        "episode_starts": timer.episode_starts,
+        "disc": None if disc_after is None or disc_before is None else disc_after - disc_before,
+        "mask": isinstance(
+            model.rollout_buffer, MaskedRecurrentRolloutBuffer | MaskedRecurrentDictRolloutBuffer
+        ),
+    }
+
+
 def benchmark_algorithm(name: str, args: argparse.Namespace) -> dict[str, Any] | None:
     env = make_env(args.env, args.n_envs, args.seed, args.max_steps)
     model = build_model(name, env, args)
     if model is None:
         env.close()
         return None
-    rollout_steps = args.n_steps * args.n_envs
-    start = time.perf_counter()
-    model.learn(args.warmup * rollout_steps)
-    warmup = time.perf_counter() - start
-    disc_before = discriminator_seconds(model)
-    timer = PhaseTimer()
-    with timer.attach(model):
-        start, start_cpu = time.perf_counter(), clock()
-        model.learn(args.rollouts * rollout_steps, reset_num_timesteps=False)
-        wall, cpu = time.perf_counter() - start, clock() - start_cpu
-    disc_after = discriminator_seconds(model)
+    result = {"name": name, **timed_learning(model, args.n_steps * args.n_envs, args.warmup, args.rollouts)}
     env.close()
-    seconds = timer.seconds
-    return {
-        "name": name,
-        "fps": args.rollouts * rollout_steps / cpu,
-        "wall_fps": args.rollouts * rollout_steps / wall,
-        "cpu": cpu,
-        "wall": wall,
-        "warmup": warmup,
-        "env_collect": seconds["base_collect"],
-        "added_after_collect": seconds["collect"] - seconds["base_collect"],
-        "train": seconds["train"],
-        "disc": None if disc_after is None or disc_before is None else disc_after - disc_before,
-        "mask": isinstance(
-            model.rollout_buffer, MaskedRecurrentRolloutBuffer | MaskedRecurrentDictRolloutBuffer
-        ),
+    return result
+
+
+# ---------------------------------------------------------------------------------------------- --packaged
+def packaged_hyperparams(name: str, args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
+    """The policy and constructor keywords of benchmark entry ``name`` from its packaged YAML entry for
+    ``args.env``, processed as rl-zoo3 + ``sb3_rirl.experiments.zoo`` do, with the command-line overrides."""
+    import rl_zoo3.exp_manager as zoo_exp_manager
+    from rl_zoo3.utils import get_class_by_name
+
+    from sb3_rirl.experiments.zoo import translate_adversarial
+    from sb3_rirl.hyperparams import load_hyperparams
+
+    source = PACKAGED_SOURCE.get(name, name)
+    hyperparams = translate_adversarial(source, load_hyperparams(source, args.env))
+    policy = hyperparams.get("policy")
+    if policy is None:
+        raise ValueError(f"the packaged {source} entry for {args.env} names no policy")
+    if isinstance(policy, str) and "." in policy:  # rl-zoo3: a dotted name is imported
+        policy = get_class_by_name(policy)
+    if isinstance(hyperparams.get("policy_kwargs"), str):  # rl-zoo3 evals it in its exp_manager's namespace
+        hyperparams["policy_kwargs"] = eval(hyperparams["policy_kwargs"], dict(vars(zoo_exp_manager)))  # noqa: S307
+    hyperparams = zoo_exp_manager.ExperimentManager._preprocess_schedules(hyperparams)
+    if hyperparams.get("normalize"):
+        print(f"note: {source} on {args.env} normalizes (VecNormalize) in its YAML; this benchmark does not")
+    for key in PACKAGED_DROPPED_KEYS:
+        hyperparams.pop(key, None)
+    for key in ("n_steps", "batch_size", "n_epochs"):
+        if getattr(args, key) is not None:
+            hyperparams[key] = getattr(args, key)
+    if (
+        args.demo_episodes is not None
+        and source in ADVERSARIAL_ALGOS
+        and hyperparams.get("demonstrations") is None
+    ):
+        hyperparams["n_demo_episodes"] = args.demo_episodes
+    return policy, hyperparams
+
+
+def build_packaged_model(name: str, env: VecEnv, args: argparse.Namespace) -> BaseAlgorithm:
+    """The packaged configuration of ``name`` on ``env``; ``recurrent_ppo_stock``: sb3-contrib's RecurrentPPO
+    and its own LSTM policy with the ``ppo_lstm`` entry's hyperparameters."""
+    policy, hyperparams = packaged_hyperparams(name, args)
+    if name == PACKAGED_BASELINE:
+        algo: type[BaseAlgorithm] = RecurrentPPO
+        is_dict = isinstance(env.observation_space, spaces.Dict)
+        policy = RecurrentMultiInputActorCriticPolicy if is_dict else RecurrentActorCriticPolicy
+    else:
+        algo = get_algo(name)
+    return algo(policy, env, seed=args.seed, device=args.device, verbose=0, **hyperparams)
+
+
+def peak_rss_mib() -> float:
+    """Peak resident set size of this process so far, MiB (``ru_maxrss`` is KiB on Linux, bytes on macOS)."""
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / 2**20 if sys.platform == "darwin" else peak / 2**10
+
+
+def measure_packaged(name: str, n_envs: int, args: argparse.Namespace) -> dict[str, Any]:
+    """One (algo, n_envs) measurement of ``--packaged`` (the body of its subprocess)."""
+    th.set_num_threads(args.threads)
+    rss_start = peak_rss_mib()
+    env = make_env(args.env, n_envs, args.seed, args.max_steps)
+    try:
+        model = build_packaged_model(name, env, args)
+        n_steps = int(model.n_steps)
+        result = timed_learning(model, n_steps * n_envs, args.warmup, args.rollouts)
+        result.update(
+            name=name,
+            n_envs=n_envs,
+            n_steps=n_steps,
+            policy=f"{type(model.policy).__module__}.{type(model.policy).__name__}",
+            rss_start=rss_start,
+            rss=peak_rss_mib(),
+        )
+    finally:
+        env.close()
+    return result
+
+
+def run_measurement(name: str, n_envs: int, args: argparse.Namespace) -> dict[str, Any]:
+    """``measure_packaged`` in a fresh spawn process (its own peak RSS, no state from earlier measurements),
+    or in this process with ``--no-subprocess``."""
+    if args.no_subprocess:
+        return measure_packaged(name, n_envs, args)
+    context = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(max_workers=1, mp_context=context) as pool:
+        return pool.submit(measure_packaged, name, n_envs, args).result()
+
+
+def describe_packaged(name: str, args: argparse.Namespace) -> str:
+    """One line with what the packaged configuration of ``name`` trains with (also validates the entry)."""
+    policy, hp = packaged_hyperparams(name, args)
+    if name == PACKAGED_BASELINE:
+        policy = RecurrentActorCriticPolicy
+    policy_name = policy if isinstance(policy, str) else f"{policy.__module__}.{policy.__name__}"
+    keys = ["n_steps", "batch_size", "n_epochs", "policy_kwargs", "mu", "reward_form", "bc_coef"]
+    keys += ["discriminator_kwargs", "n_demo_episodes"]
+    settings = ", ".join(f"{k}={hp[k]}" for k in keys if k in hp)
+    source = PACKAGED_SOURCE.get(name, name)
+    return f"{name:20s} {source}.yml[{args.env}]: policy={policy_name}, {settings}"
+
+
+def _ratio(value: float | None, reference: float | None) -> str:
+    return f"{value / reference:6.2f}" if value is not None and reference else f"{'-':>6s}"
+
+
+def main_packaged(args: argparse.Namespace) -> None:
+    print(
+        f"--packaged env={args.env} n_envs={args.n_envs_list} warmup={args.warmup} rollouts={args.rollouts} "
+        f"torch_threads={args.threads} device={args.device} "
+        f"{'in-process' if args.no_subprocess else 'one spawn process per measurement'}\n"
+        f"torch {th.__version__}, {platform.processor() or platform.machine()}, {os.cpu_count()} cpus, "
+        f"load average at start {os.getloadavg()[0]:.2f}"
+    )
+    overrides = {
+        k: getattr(args, k) for k in ("n_steps", "batch_size", "n_epochs", "demo_episodes", "max_steps")
     }
+    overrides = {k: v for k, v in overrides.items() if v is not None}
+    if overrides:
+        print(f"overrides of the packaged configuration (figures are NOT the packaged ones): {overrides}")
+    for name in args.algos:
+        print(describe_packaged(name, args))
+    started = time.perf_counter()
+    results: list[dict[str, Any]] = []
+    for n_envs in args.n_envs_list:
+        for name in args.algos:
+            try:
+                r = run_measurement(name, n_envs, args)
+            except Exception as err:  # one failed measurement does not lose the others
+                traceback.print_exc()
+                print(f"{name:20s} n_envs={n_envs:3d} FAILED: {type(err).__name__}: {err}", flush=True)
+                continue
+            results.append(r)
+            rss = f", peak RSS {r['rss']:.0f} MiB ({r['rss_start']:.0f} after imports)" if args.rss else ""
+            print(
+                f"{name:20s} n_envs={n_envs:3d} {r['wall_fps']:8.1f} fps (wall), {r['fps']:8.1f} fps (CPU), "
+                f"warm-up {r['warmup']:.1f} s, timed {r['wall']:.1f} s{rss}",
+                flush=True,
+            )
+
+    def fps_of(name: str, n_envs: int, key: str) -> float | None:
+        return next((r[key] for r in results if r["name"] == name and r["n_envs"] == n_envs), None)
+
+    header = (
+        f"\n{'algorithm':20s} {'n_envs':>6s} {'fps':>8s} {'x stock':>7s} {'/IADRL':>6s} {'CPU fps':>8s} "
+        f"{'x stock':>7s} {'/IADRL':>6s} {'env %':>6s} {'train %':>7s} {'BC %':>5s} {'D %':>5s} {'starts':>6s}"
+    )
+    print(header + (f" {'peak RSS MiB':>12s}" if args.rss else ""))
+    for r in results:
+        n = r["n_envs"]
+        adversarial_rirl = r["name"] in ("rirl", "rirl_tuned")
+        iadrl_wall = fps_of("iadrl", n, "wall_fps") if adversarial_rirl else None
+        iadrl_cpu = fps_of("iadrl", n, "fps") if adversarial_rirl else None
+        disc = f"{100 * r['disc'] / r['wall']:5.1f}" if r["disc"] is not None else f"{'-':>5s}"
+        bc = f"{100 * r['bc'] / r['cpu']:5.1f}" if r["bc"] else f"{'-':>5s}"
+        line = (
+            f"{r['name']:20s} {n:6d} {r['wall_fps']:8.1f} "
+            f"{_ratio(r['wall_fps'], fps_of(PACKAGED_BASELINE, n, 'wall_fps')):>7s} {_ratio(r['wall_fps'], iadrl_wall)} "
+            f"{r['fps']:8.1f} {_ratio(r['fps'], fps_of(PACKAGED_BASELINE, n, 'fps')):>7s} {_ratio(r['fps'], iadrl_cpu)} "
+            f"{100 * r['env_collect'] / r['cpu']:6.1f} {100 * r['train'] / r['cpu']:7.1f} {bc} {disc} "
+            f"{r['episode_starts']:6d}"
+        )
+        print(line + (f" {r['rss']:12.0f}" if args.rss else ""))
+    print(
+        "fps: timed env steps per wall second (the issue's measure); CPU fps: per CPU second of the measuring\n"
+        f"process. x stock: over {PACKAGED_BASELINE} (sb3-contrib RecurrentPPO + MlpLstmPolicy, ppo_lstm.yml's\n"
+        "hyperparameters) at the same n_envs; /IADRL: rirl / rirl_tuned over iadrl at the same n_envs. env % /\n"
+        "train %: CPU share of the base class's collect_rollouts / of train() (BC %: the auxiliary BC updates\n"
+        "inside train). D %: the model's discriminator timer (disc_seconds_total: D training, scoring,\n"
+        "relabelling, GAE) over the timed wall seconds. starts: episode starts in the timed rollouts (0: no\n"
+        "minibatch has a reset, so sb3-contrib's per-step LSTM loop never runs and stock ~ fast path; lower\n"
+        "--max-steps or more --warmup rollouts to time the regime with resets)."
+        + (
+            "\npeak RSS: ru_maxrss of the measuring process (warm-up, demonstration recording and timed part)"
+            + (" - in-process: the peak of all measurements so far" if args.no_subprocess else "")
+            if args.rss
+            else ""
+        )
+    )
+
+    print("\nTargets (wall fps, same n_envs):")
+    n_checks = 0
+    for n_envs in args.n_envs_list:
+        stock, iadrl = fps_of(PACKAGED_BASELINE, n_envs, "wall_fps"), fps_of("iadrl", n_envs, "wall_fps")
+        for name in ("rirl", "rirl_tuned"):
+            fps = fps_of(name, n_envs, "wall_fps")
+            if fps is None:
+                continue
+            checks = []
+            if stock:
+                met = "met" if fps / stock >= RIRL_VS_STOCK_TARGET else "NOT met"
+                checks.append(f"{fps / stock:.2f}x stock (>= {RIRL_VS_STOCK_TARGET}x: {met})")
+            if iadrl:
+                met = "met" if fps / iadrl >= RIRL_VS_IADRL_TARGET else "NOT met"
+                checks.append(f"{fps / iadrl:.2f}x IADRL (>= {RIRL_VS_IADRL_TARGET}x: {met})")
+            if checks:
+                n_checks += 1
+                print(f"  {name:10s} n_envs={n_envs:3d}: " + ", ".join(checks))
+    if n_checks == 0:
+        print(f"  none to check: they need rirl / rirl_tuned beside {PACKAGED_BASELINE} and/or iadrl")
+    if args.rss:
+        for r in results:
+            if r["name"] in ("rirl", "rirl_tuned") and r["n_envs"] == 16 and args.env == "RFIDStore-v0":
+                met = "met" if r["rss"] <= RSS_TARGET_MIB else "NOT met"
+                print(
+                    f"  {r['name']:10s} n_envs= 16 RFIDStore-v0 peak RSS {r['rss']:.0f} MiB (<= 2 GiB: {met})"
+                )
+    print(f"\ntotal {time.perf_counter() - started:.0f} s wall")
 
 
 def training_like_batches(
@@ -275,12 +541,55 @@ def parse_args() -> argparse.Namespace:
         "--max-steps", type=int, default=None, help="episode limit override (short episodes: more resets)"
     )
     parser.add_argument("--n-envs", type=int, default=8)
-    parser.add_argument("--n-steps", type=int, default=256)
-    parser.add_argument("--batch-size", type=int, default=128, help="minibatch size (RecurrentPPO's default)")
-    parser.add_argument("--n-epochs", type=int, default=10)
+    parser.add_argument(
+        "--n-steps",
+        type=int,
+        default=None,
+        help="rollout length per env (default 256; --packaged: the YAML's)",
+    )
+    parser.add_argument(
+        "--batch-size",
+        type=int,
+        default=None,
+        help="minibatch size (default 128, RecurrentPPO's; --packaged: the YAML's)",
+    )
+    parser.add_argument("--n-epochs", type=int, default=None, help="default 10; --packaged: the YAML's")
     parser.add_argument("--warmup", type=int, default=1, help="untimed rollouts before timing")
     parser.add_argument("--rollouts", type=int, default=2, help="timed rollouts per algorithm")
-    parser.add_argument("--algos", nargs="+", default=ALGO_NAMES, choices=ALGO_NAMES)
+    parser.add_argument(
+        "--algos",
+        nargs="+",
+        default=None,
+        choices=sorted(set(ALGO_NAMES) | set(PACKAGED_ALGO_NAMES)),
+        help=f"default: {' '.join(ALGO_NAMES)}; --packaged: {' '.join(PACKAGED_ALGO_NAMES)}",
+    )
+    parser.add_argument(
+        "--packaged",
+        action="store_true",
+        help="build every algorithm from its packaged YAML entry for --env (see the module docstring)",
+    )
+    parser.add_argument(
+        "--n-envs-list",
+        type=int,
+        nargs="+",
+        default=None,
+        help="--packaged: measure every algorithm at each of these n_envs (default: --n-envs)",
+    )
+    parser.add_argument(
+        "--demo-episodes",
+        type=int,
+        default=None,
+        help="--packaged: override the demonstration episodes the adversarial entries record (smoke tests)",
+    )
+    parser.add_argument(
+        "--rss", action="store_true", help="print the peak RSS (MiB) of each measurement (--packaged) or run"
+    )
+    parser.add_argument(
+        "--no-subprocess",
+        action="store_true",
+        help="--packaged: measure in this process instead of one fresh spawn process per measurement",
+    )
+    parser.add_argument("--device", default="cpu", help="--packaged: torch device of the models")
     parser.add_argument("--micro-repeats", type=int, default=3, help="0 skips the micro-benchmark")
     parser.add_argument(
         "--mask-rirl",
@@ -289,12 +598,36 @@ def parse_args() -> argparse.Namespace:
     )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
-    return parser.parse_args()
+    args = parser.parse_args()
+    if args.packaged:
+        args.algos = args.algos or PACKAGED_ALGO_NAMES
+        unknown = [a for a in args.algos if a not in PACKAGED_ALGO_NAMES]
+        if unknown:
+            parser.error(f"--packaged measures {', '.join(PACKAGED_ALGO_NAMES)}; not {', '.join(unknown)}")
+        args.n_envs_list = args.n_envs_list or [args.n_envs]
+    else:
+        args.algos = args.algos or ALGO_NAMES
+        unknown = [a for a in args.algos if a not in ALGO_NAMES]
+        if unknown:
+            parser.error(f"without --packaged choose from {', '.join(ALGO_NAMES)}; not {', '.join(unknown)}")
+        packaged_only = ["n_envs_list", "demo_episodes"]
+        given = [f"--{k.replace('_', '-')}" for k in packaged_only if getattr(args, k) is not None]
+        if args.no_subprocess:
+            given.append("--no-subprocess")
+        if given:
+            parser.error(f"only with --packaged: {', '.join(given)}")
+        args.n_steps = 256 if args.n_steps is None else args.n_steps
+        args.batch_size = 128 if args.batch_size is None else args.batch_size
+        args.n_epochs = 10 if args.n_epochs is None else args.n_epochs
+    return args
 
 
 def main() -> None:
     args = parse_args()
     th.set_num_threads(args.threads)
+    if args.packaged:
+        main_packaged(args)
+        return
     print(
         f"env={args.env} max_steps={args.max_steps or 'default'} n_envs={args.n_envs} n_steps={args.n_steps} batch_size={args.batch_size} "
         f"n_epochs={args.n_epochs} warmup={args.warmup} rollouts={args.rollouts} torch_threads={args.threads}\n"
@@ -354,6 +687,8 @@ def main() -> None:
                 f"with a reset): sb3-contrib {1000 * micro['stock']:7.1f}, sb3_rirl {1000 * micro['fast']:6.1f}, "
                 f"speed-up {micro['stock'] / micro['fast']:5.1f}x"
             )
+    if args.rss:
+        print(f"\npeak RSS of this process (all algorithms above): {peak_rss_mib():.0f} MiB")
 
 
 if __name__ == "__main__":
