@@ -77,12 +77,13 @@ def _rows(path: Path, columns: tuple[str, ...]) -> list[tuple[str, ...]]:
         return [tuple(r[c] for c in columns) for r in csv.DictReader(f)]
 
 
-def test_ray_runs_match_the_local_ones(tmp_path, mark):
+def test_ray_runs_match_the_local_ones(tmp_path, mark, monkeypatch):
     """The same specs on Ray (this process's Ray, which run_specs must leave running) and in-process: the
     same files, the same training episodes and the same test numbers."""
     specs = compare.make_specs(ENV, ["ppo"], [0, 1], 2048, params=PARAMS, eval_episodes=3)
     assert compare.run_specs(specs, tmp_path / "local", jobs=1, progress=False) == specs
 
+    monkeypatch.setenv("RAY_worker_niceness", "0")  # as run_specs does for its own instance
     ray.init(address="local", num_cpus=2, include_dashboard=False)
     start = time.time()
     assert compare.run_specs(specs, tmp_path / "ray", progress=False, backend="ray") == specs
@@ -137,7 +138,7 @@ def test_a_killed_ray_worker_is_retried_from_its_checkpoint(tmp_path, mark):
         proc = subprocess.Popen(command, stdout=sink, stderr=subprocess.STDOUT)
     try:
         killed, manifest = None, None
-        deadline = time.time() + 120
+        deadline = time.time() + 600  # a guard only: Ray starts slowly on a loaded machine
         while proc.poll() is None and time.time() < deadline:
             zoo_run = checkpoints.resumable_run(run / "zoo", "ppo", ENV)
             manifest = None if zoo_run is None else checkpoints.read_checkpoint(zoo_run)
@@ -149,7 +150,7 @@ def test_a_killed_ray_worker_is_retried_from_its_checkpoint(tmp_path, mark):
             time.sleep(0.05)
         assert killed is not None and manifest is not None, "no Ray worker to kill mid-run"
         assert manifest["num_timesteps"] < budget
-        proc.wait(timeout=150)
+        proc.wait(timeout=600)
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -494,6 +494,9 @@ def _run_on_ray(
     if owned:
         address = address or os.environ.get("RAY_ADDRESS") or None
         if address is None:  # "local": a new instance even where `ray start` began one
+            # Ray starts workers at niceness 15: any other job on the machine would starve the runs (the
+            # local process pool runs at the normal priority, and so do these)
+            os.environ.setdefault("RAY_worker_niceness", "0")
             ray.init(address="local", num_cpus=cpus, ignore_reinit_error=True)
         else:
             ray.init(address=address, ignore_reinit_error=True)
