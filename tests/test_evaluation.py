@@ -223,3 +223,18 @@ def test_zoo_run_with_vecnormalize_is_evaluated_on_normalised_observations(tmp_p
     env = evaluation.make_env_fn("CartPoleNoVel-v1")()
     first, _ = env.reset(seed=0)
     np.testing.assert_allclose(seen[0][0], normalize(first[None])[0])
+
+
+def test_stochastic_gsde_evaluation_follows_the_seed_not_the_models_last_noise():
+    """A gSDE policy's stochastic test draws its exploration matrix from the test seed (and redraws it every
+    sde_sample_freq steps): the matrix the model happened to hold (a loaded model's, or the last rollout's)
+    changes nothing, and the evaluation leaves the model's matrix as it found it."""
+    model = PPO("MlpPolicy", "Pendulum-v1", use_sde=True, sde_sample_freq=4, n_steps=64, seed=0)
+    first = evaluation.evaluate_model(model, "Pendulum-v1", 2, seed=5, n_envs=2)
+    model.policy.reset_noise(3)  # another matrix, as after a rollout of 3 envs
+    held = model.policy.action_dist.exploration_mat.clone()
+    again = evaluation.evaluate_model(model, "Pendulum-v1", 2, seed=5, n_envs=2)
+    assert [e.episode_return for e in again] == [e.episode_return for e in first]
+    assert model.policy.action_dist.exploration_mat.equal(held)
+    other = evaluation.evaluate_model(model, "Pendulum-v1", 2, seed=6, n_envs=2)
+    assert [e.episode_return for e in other] != [e.episode_return for e in first]

@@ -235,6 +235,13 @@ def total_size(root: str | os.PathLike = AGENTS_DIR) -> int:
     return sum(p.stat().st_size for p in Path(root).rglob("*") if p.is_file())
 
 
+def _score(summary: dict[str, float]) -> str:
+    """Full-scan % on the store; the mean test return elsewhere."""
+    if not math.isnan(summary.get("worst_unscanned_pct", math.nan)):
+        return f"full-scan {100 * summary['full_scan_rate']:.0f}%"
+    return f"return {summary['mean_return']:.1f}"
+
+
 def build_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """``rirl agents {list,pack,check}``."""
     sub = parser.add_subparsers(dest="agents_command", required=True)
@@ -276,10 +283,7 @@ def run(args: argparse.Namespace) -> int:
     for agent in found:
         record = agent.provenance
         if args.agents_command == "list":
-            scores = ", ".join(
-                f"{mode} {100 * s.get('full_scan_rate', s.get('success_rate', math.nan)):.0f}%"
-                for mode, s in record["evaluation"]["summary"].items()
-            )
+            scores = ", ".join(f"{mode} {_score(s)}" for mode, s in record["evaluation"]["summary"].items())
             print(
                 f"{agent.algo:11s} {agent.env_id:20s} seed {record['seed']} {record['timesteps']:>9,} steps  {scores}"
             )

@@ -21,12 +21,13 @@ columns. :func:`summarize` adds ``mean_<key>`` for each, ``success_rate`` and, f
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import json
 import math
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -154,6 +155,29 @@ def make_env_fn(
     return lambda: make_env(env_id, render_mode, **kwargs)
 
 
+@contextlib.contextmanager
+def sde_noise_kept(model: Any) -> Iterator[None]:
+    """Leave a gSDE policy's exploration matrices as they were (an evaluation during training must not
+    change the noise of the rollout it interrupts)."""
+    dist = getattr(getattr(model, "policy", None), "action_dist", None)
+    saved = {k: getattr(dist, k) for k in ("exploration_mat", "exploration_matrices") if hasattr(dist, k)}
+    try:
+        yield
+    finally:
+        for key, value in saved.items():
+            setattr(dist, key, value)
+
+
+def sde_noise(model: Any, n_envs: int, step: int, deterministic: bool) -> None:
+    """A gSDE policy's exploration matrix for stochastic actions: drawn at step 0 and every
+    ``sde_sample_freq`` steps (never, for ``sde_sample_freq <= 0``, after step 0), as SB3 does in training."""
+    if deterministic or not getattr(model, "use_sde", False):
+        return
+    freq = int(getattr(model, "sde_sample_freq", -1))
+    if step == 0 or (freq > 0 and step % freq == 0):
+        model.policy.reset_noise(n_envs)
+
+
 def evaluate_model(
     model: BaseAlgorithm,
     env_id: str,
@@ -165,12 +189,34 @@ def evaluate_model(
     normalize_obs: Callable[[Any], Any] | None = None,
     progress: bool = False,
 ) -> list[EpisodeMetrics]:
-    """Run episodes ``seed .. seed + n_episodes - 1`` of ``model`` on ``n_envs`` envs stepped side by side."""
+    """Run episodes ``seed .. seed + n_episodes - 1`` of ``model`` on ``n_envs`` envs stepped side by side.
+
+    Stochastic actions of a gSDE policy (``use_sde``) draw their exploration matrix from ``seed`` and redraw
+    it every ``sde_sample_freq`` steps, as in training, rather than keep whatever matrix the model last had.
+    """
+    with sde_noise_kept(model):
+        return _evaluate_model(
+            model, env_id, n_episodes, seed, deterministic, n_envs, env_kwargs, normalize_obs, progress
+        )
+
+
+def _evaluate_model(
+    model: BaseAlgorithm,
+    env_id: str,
+    n_episodes: int,
+    seed: int = 0,
+    deterministic: bool = False,
+    n_envs: int = 8,
+    env_kwargs: dict[str, Any] | None = None,
+    normalize_obs: Callable[[Any], Any] | None = None,
+    progress: bool = False,
+) -> list[EpisodeMetrics]:
     if n_episodes < 1:
         raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
     make = make_env_fn(env_id, env_kwargs)
     set_random_seed(seed)
     n_envs = min(n_envs, n_episodes)
+    sde_noise(model, n_envs, 0, deterministic)
     envs = [make() for _ in range(n_envs)]
     mode = "deterministic" if deterministic else "stochastic"
     slot_episode = list(range(n_envs))
@@ -179,7 +225,7 @@ def evaluate_model(
     active = np.ones(n_envs, dtype=bool)
     episode_start = np.ones(n_envs, dtype=bool)
     state = None
-    next_episode = n_envs
+    next_episode, step = n_envs, 0
     results: dict[int, EpisodeMetrics] = {}
     bar = _progress(n_episodes, f"evaluate {mode}") if progress else None
     while active.any():
@@ -190,6 +236,8 @@ def evaluate_model(
             obs, state=state, episode_start=episode_start, deterministic=deterministic
         )
         episode_start = np.zeros(n_envs, dtype=bool)
+        step += 1
+        sde_noise(model, n_envs, step, deterministic)
         for j in np.flatnonzero(active):
             obs_j, reward, terminated, truncated, info = envs[j].step(actions[j])
             returns[j] += float(reward)
@@ -559,6 +607,7 @@ def record_frames(
     else:
         set_random_seed(seed)
         policy, batched = model, True
+        sde_noise(model, 1, 0, deterministic)
     frames = [np.asarray(env.render())]
     state, episode_start = None, np.ones(1, dtype=bool)
     info: dict[str, Any]
@@ -573,6 +622,8 @@ def record_frames(
         episode_start = np.zeros(1, dtype=bool)
         obs, reward, terminated, truncated, info = env.step(action[0] if batched else action)
         ret, steps, done = ret + float(reward), steps + 1, terminated or truncated
+        if batched:
+            sde_noise(model, 1, steps, deterministic)
         frames.append(np.asarray(env.render()))
     env.close()
     mode = "expert" if model is None else ("deterministic" if deterministic else "stochastic")

@@ -49,25 +49,28 @@ def compact_table(rows: Sequence[dict[str, Any]], shipped: Sequence[agents.Agent
         "",
         f"{n} test episodes each (seeds as `rirl compare`), stochastic / deterministic actions; "
         "efficiency = expert steps / max(steps, expert steps), 0 if unfinished. "
-        "Training record: `trained-agents/<algo>/<env>_1/provenance.json`.",
+        "The last column is the agent's own test at the end of its training (provenance.json), on more episodes.",
         "",
-        f"| method | {label} S / D | median steps S / D | efficiency vs expert S / D | test return S / D | trained steps (seed) |",
-        "|---|---|---|---|---|---|",
+        f"| method | {label} S / D | median steps S / D | efficiency vs expert S / D | test return S / D | "
+        f"trained steps (seed) | {label} S / D at training's end |",
+        "|---|---|---|---|---|---|---|",
     ]
     for agent in shipped:
         s, d = (_summary(rows, agent.algo, m) for m in evaluation.MODES)
         record = agent.provenance
+        ev = record["evaluation"]
+        recorded = " / ".join(_pct(ev["summary"].get(m, {}), rate) for m in evaluation.MODES)
         lines.append(
             f"| {agent.algo} | {_pct(s, rate)} / {_pct(d, rate)} | {_num(s, 'median_steps')} / "
             f"{_num(d, 'median_steps')} | {_num(s, 'efficiency_vs_expert', 2)} / "
             f"{_num(d, 'efficiency_vs_expert', 2)} | {_num(s, 'mean_return', 1)} / {_num(d, 'mean_return', 1)} | "
-            f"{record['timesteps']:,} ({record['seed']}) |"
+            f"{record['timesteps']:,} ({record['seed']}) | {recorded} ({ev['episodes']} episodes) |"
         )
     e = _summary(rows, "expert", "expert")
     if e:
         lines.append(
             f"| expert | {_pct(e, rate)} | {_num(e, 'median_steps')} | 1.00 | "
-            f"{_num(e, 'mean_return', 1)} | - |"
+            f"{_num(e, 'mean_return', 1)} | - | - |"
         )
     return "\n".join(lines) + "\n"
 

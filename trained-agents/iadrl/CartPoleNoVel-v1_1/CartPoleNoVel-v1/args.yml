@@ -1,0 +1,21 @@
+!!python/object/apply:collections.OrderedDict
+- - - algo
+    - iadrl
+  - - conf_file
+    - /work/wt_d/sb3_rirl/hyperparams/iadrl.yml
+  - - env
+    - CartPoleNoVel-v1
+  - - env_kwargs
+    - null
+  - - eval_env_kwargs
+    - null
+  - - hyperparams
+    - null
+  - - log_folder
+    - /work/runs/agents_cp/runs/iadrl/seed_0/zoo
+  - - n_timesteps
+    - 100000
+  - - seed
+    - 0
+  - - tensorboard_log
+    - ''

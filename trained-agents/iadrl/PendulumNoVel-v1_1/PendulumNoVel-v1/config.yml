@@ -1,0 +1,40 @@
+!!python/object/apply:collections.OrderedDict
+- - - clip_range
+    - 0.2
+  - - demonstrations
+    - episodes: 20
+      expert: scripted
+  - - discriminator_kwargs
+    - net_arch:
+      - 128
+      - 128
+  - - ent_coef
+    - 0.0
+  - - gae_lambda
+    - 0.95
+  - - gamma
+    - 0.9
+  - - learning_rate
+    - 0.001
+  - - mu
+    - 0.5
+  - - n_envs
+    - 4
+  - - n_epochs
+    - 10
+  - - n_steps
+    - 1024
+  - - n_timesteps
+    - 100000.0
+  - - normalize
+    - true
+  - - policy
+    - MlpPolicy
+  - - policy_kwargs
+    - dict(ortho_init=False, activation_fn=nn.ReLU, net_arch=dict(pi=[64], vf=[64]))
+  - - reward_form
+    - log_d
+  - - sde_sample_freq
+    - 4
+  - - use_sde
+    - true

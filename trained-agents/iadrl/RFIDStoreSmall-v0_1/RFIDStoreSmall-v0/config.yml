@@ -1,0 +1,38 @@
+!!python/object/apply:collections.OrderedDict
+- - - batch_size
+    - 512
+  - - clip_range
+    - 0.2
+  - - demonstrations
+    - episodes: 50
+      expert: scripted
+  - - discriminator_kwargs
+    - net_arch:
+      - 128
+      - 128
+  - - ent_coef
+    - 0.0
+  - - gae_lambda
+    - 0.95
+  - - gamma
+    - 0.99
+  - - learning_rate
+    - 0.0003
+  - - mu
+    - 0.1
+  - - n_envs
+    - 8
+  - - n_epochs
+    - 5
+  - - n_steps
+    - 256
+  - - n_timesteps
+    - 1000000.0
+  - - normalize
+    - false
+  - - policy
+    - MlpPolicy
+  - - policy_kwargs
+    - dict(net_arch=dict(pi=[256, 256], vf=[256, 256]))
+  - - reward_form
+    - log_d
