@@ -18,9 +18,10 @@ MAX_BYTES = 30 * 2**20
 
 
 def test_agents_are_shipped_for_the_store_and_the_memory_benchmarks():
-    envs = {a.env_id for a in SHIPPED}
-    assert "RFIDStoreSmall-v0" in envs
-    assert {a.algo for a in SHIPPED if a.env_id == "RFIDStoreSmall-v0"} >= {"rirl"}
+    for env_id in ("RFIDStoreSmall-v0", "CartPoleNoVel-v1", "PendulumNoVel-v1"):
+        # RIRL, its memoryless twin and RecurrentPPO at least, wherever agents are shipped
+        assert {a.algo for a in SHIPPED if a.env_id == env_id} >= {"rirl", "iadrl", "ppo_lstm"}, env_id
+    assert {a.algo for a in SHIPPED if a.env_id == "RacetrackNoVel-v0"} >= {"rirl"}
 
 
 def test_every_agent_folder_has_a_model_and_provenance():
@@ -141,3 +142,13 @@ def test_enjoy_defaults_to_the_shipped_agents(tmp_path, monkeypatch):
     assert zoo.with_default_agents(["--algo", "rirl", "-f", "logs"]) == ["--algo", "rirl", "-f", "logs"]
     (tmp_path / "trained-agents").mkdir()
     assert zoo.with_default_agents(["--algo", "rirl"]) == ["--algo", "rirl", "-f", "trained-agents"]
+
+
+def test_rl_zoo3_enjoy_plays_a_shipped_agent(monkeypatch, capsys):
+    """`rirl enjoy` (rl-zoo3's enjoy) finds a shipped agent with its VecNormalize statistics, no -f given."""
+    monkeypatch.chdir(ROOT.parent)
+    argv = ["enjoy", "--algo", "ppo_lstm", "--env", "CartPoleNoVel-v1", "--no-render", "-n", "600"]
+    assert cli.main(argv) == 0
+    out = capsys.readouterr().out
+    assert "trained-agents/ppo_lstm/CartPoleNoVel-v1_1/CartPoleNoVel-v1.zip" in out
+    assert "Mean reward" in out  # at least one episode played to its end

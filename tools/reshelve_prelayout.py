@@ -26,25 +26,31 @@ OLD_MODULES = {
 }
 
 
+def reshelve(folder: Path) -> list[Path]:
+    """Load and save again, in place, every rl-zoo3 model zip under ``folder`` (a run or a comparison)."""
+    from sb3_rirl.algos import get_algo
+    from sb3_rirl.experiments import zoo
+
+    zoo.register()
+    sys.modules.update(OLD_MODULES)
+    done = []
+    for path in sorted(folder.glob("**/zoo/*/*/*.zip")):
+        get_algo(path.parent.parent.name).load(path, device="cpu").save(path)
+        done.append(path)
+    return done
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("old_run")
     parser.add_argument("new_run")
     args = parser.parse_args()
-    from sb3_rirl.algos import get_algo
-    from sb3_rirl.experiments import zoo
-
-    zoo.register()
     old, new = Path(args.old_run), Path(args.new_run)
     if new.exists():
         raise SystemExit(f"{new} exists")
     shutil.copytree(old, new)
-    sys.modules.update(OLD_MODULES)
-    for path in new.glob("zoo/*/*/*.zip"):
-        algo = path.parent.parent.name
-        model = get_algo(algo).load(path, device="cpu")
-        model.save(path)
-        print(f"re-saved {path} ({algo})")
+    for path in reshelve(new):
+        print(f"re-saved {path}")
 
 
 if __name__ == "__main__":

@@ -1,10 +1,10 @@
 !!python/object/apply:collections.OrderedDict
 - - - algo
-    - rirl_tuned
+    - ppo
   - - conf_file
-    - /work/wt_b/sb3_rirl/hyperparams/rirl_tuned.yml
+    - /work/wt_d/sb3_rirl/hyperparams/ppo.yml
   - - env
-    - RFIDStoreSmall-v0
+    - RacetrackNoVel-v0
   - - env_kwargs
     - null
   - - eval_env_kwargs
@@ -12,10 +12,10 @@
   - - hyperparams
     - null
   - - log_folder
-    - /work/runs/small_1m_tuned/runs/rirl_tuned/seed_1/zoo
+    - /work/runs/agents_rt/runs/ppo/seed_0/zoo
   - - n_timesteps
-    - 1000000
+    - 50000
   - - seed
-    - 1
+    - 0
   - - tensorboard_log
     - ''

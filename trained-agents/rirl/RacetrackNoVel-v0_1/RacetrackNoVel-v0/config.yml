@@ -1,14 +1,10 @@
 !!python/object/apply:collections.OrderedDict
 - - - batch_size
     - 512
-  - - bc_coef
-    - 3.0
-  - - bc_n_updates
-    - 16
   - - clip_range
     - 0.2
   - - demonstrations
-    - episodes: 50
+    - episodes: 20
       expert: scripted
   - - discriminator_kwargs
     - lstm_hidden_size: 128
@@ -24,7 +20,7 @@
   - - learning_rate
     - 0.0003
   - - mu
-    - 0.5
+    - 0.1
   - - n_envs
     - 8
   - - n_epochs
@@ -35,11 +31,9 @@
     - 1000000.0
   - - normalize
     - false
-  - - normalize_imitation_reward
-    - true
   - - policy
     - MlpLstmPolicy
   - - policy_kwargs
     - dict(net_arch=dict(pi=[256, 256], vf=[256, 256]), lstm_hidden_size=128, enable_critic_lstm=True)
   - - reward_form
-    - logit
+    - neg_log_1m_d

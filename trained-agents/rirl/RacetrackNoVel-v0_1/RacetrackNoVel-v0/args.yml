@@ -1,0 +1,21 @@
+!!python/object/apply:collections.OrderedDict
+- - - algo
+    - rirl
+  - - conf_file
+    - /work/wt_d/sb3_rirl/hyperparams/rirl.yml
+  - - env
+    - RacetrackNoVel-v0
+  - - env_kwargs
+    - null
+  - - eval_env_kwargs
+    - null
+  - - hyperparams
+    - null
+  - - log_folder
+    - /work/runs/agents_rt/runs/rirl/seed_0/zoo
+  - - n_timesteps
+    - 50000
+  - - seed
+    - 0
+  - - tensorboard_log
+    - ''
