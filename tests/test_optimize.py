@@ -1,4 +1,4 @@
-"""Hyperparameter search through rl-zoo3's ``-optimize``: our samplers (sb3_rirl.hyperparams.samplers) and
+"""Hyperparameter search through rl-zoo3's ``-optimize``: our samplers (sb3_rirl.experiments.samplers) and
 several worker processes sharing one optuna study (docs/tooling.md, "Distributed hyperparameter search")."""
 
 from __future__ import annotations
@@ -142,7 +142,7 @@ def test_workers_starting_together_share_a_new_sqlite_study(tmp_path):
     code = (  # each waits, after its imports, until all three are ready: then they create it together
         "import sys, time\n"
         "from pathlib import Path\n"
-        "from sb3_rirl.hyperparams.samplers import create_shared_study\n"
+        "from sb3_rirl.experiments.samplers import create_shared_study\n"
         "ready = Path(sys.argv[1])\n"
         "(ready / sys.argv[2]).touch()\n"
         "deadline = time.time() + 60\n"

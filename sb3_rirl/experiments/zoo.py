@@ -10,7 +10,7 @@ translates our adversarial keys in ``_preprocess_hyperparams``, which both norma
 ``-optimize`` go through (see :func:`translate_adversarial`). The ``config.yml`` rl-zoo3 saves keeps the
 keys as written.
 
-Hyperparameter search. :func:`register` installs the samplers of :mod:`sb3_rirl.hyperparams.samplers`; the
+Hyperparameter search. :func:`register` installs the samplers of :mod:`sb3_rirl.experiments.samplers`; the
 ExperimentManager lets them merge the trial's ``policy_kwargs`` / ``discriminator_kwargs`` into the YAML
 entry's (``objective``), applies ``--trial-id`` the same way (``read_hyperparameters``), and creates a
 shared ``--storage`` study before the workers open it (``hyperparameters_optimization``).
@@ -265,7 +265,7 @@ def _zoo_exp_manager() -> type[ZooExperimentManager]:
             if self.config.endswith((".yml", ".yaml")):
                 read_hyperparams_file(self.config)  # malformed files get an error naming the problem
             # ``--trial-id``: applied here, not by rl-zoo3 (which replaces the YAML's policy_kwargs and cannot
-            # load trial 0): merged into the entry as in the trial itself (see sb3_rirl.hyperparams.samplers)
+            # load trial 0): merged into the entry as in the trial itself (see sb3_rirl.experiments.samplers)
             trial_id, self.trial_id = self.trial_id, None
             try:
                 hyperparams, saved = super().read_hyperparameters()
@@ -287,7 +287,7 @@ def _zoo_exp_manager() -> type[ZooExperimentManager]:
         def _with_trial(
             self, hyperparams: dict[str, Any], trial_id: int
         ) -> tuple[dict[str, Any], dict[str, Any]]:
-            from sb3_rirl.hyperparams.samplers import apply_trial
+            from sb3_rirl.experiments.samplers import apply_trial
 
             assert self.storage is not None and self.study_name is not None
             print(f"Loading trial {trial_id} of the optuna study {self.study_name!r}")
@@ -297,14 +297,14 @@ def _zoo_exp_manager() -> type[ZooExperimentManager]:
             return hyperparams, OrderedDict(sorted(hyperparams.items()))  # -params keep precedence
 
         def objective(self, trial: Any) -> float:
-            from sb3_rirl.hyperparams.samplers import fixed_hyperparameters
+            from sb3_rirl.experiments.samplers import fixed_hyperparameters
 
             with fixed_hyperparameters(self._hyperparams):  # the sampled mappings update the entry's
                 return super().objective(trial)
 
         def hyperparameters_optimization(self) -> None:
             if self.storage is not None and self.study_name is not None and not self.storage.endswith(".log"):
-                from sb3_rirl.hyperparams.samplers import create_shared_study
+                from sb3_rirl.experiments.samplers import create_shared_study
 
                 create_shared_study(self.storage, self.study_name)  # workers starting together on a new RDB
             super().hyperparameters_optimization()
@@ -474,7 +474,7 @@ def register() -> None:
     import rl_zoo3.train
     from rl_zoo3 import hyperparams_opt, utils
 
-    from sb3_rirl.hyperparams.samplers import register_samplers
+    from sb3_rirl.experiments.samplers import register_samplers
 
     register_envs()
     for name, cls in ALGOS.items():
