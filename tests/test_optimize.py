@@ -15,8 +15,7 @@ import optuna
 import pytest
 
 from sb3_rirl.algos import ADVERSARIAL_ALGOS, ALGOS
-from sb3_rirl.experiments import zoo
-from sb3_rirl.hyperparams import samplers
+from sb3_rirl.experiments import samplers, zoo
 
 zoo.register()
 optuna.logging.set_verbosity(optuna.logging.WARNING)
