@@ -1,0 +1,21 @@
+!!python/object/apply:collections.OrderedDict
+- - - algo
+    - ppo
+  - - conf_file
+    - /work/wt_d/sb3_rirl/hyperparams/ppo.yml
+  - - env
+    - RFIDStoreSmall-v0
+  - - env_kwargs
+    - null
+  - - eval_env_kwargs
+    - null
+  - - hyperparams
+    - null
+  - - log_folder
+    - /work/runs/small_base_s0/runs/ppo/seed_0/zoo
+  - - n_timesteps
+    - 1000000
+  - - seed
+    - 0
+  - - tensorboard_log
+    - ''

@@ -1,0 +1,27 @@
+!!python/object/apply:collections.OrderedDict
+- - - batch_size
+    - 512
+  - - clip_range
+    - 0.2
+  - - ent_coef
+    - 0.0
+  - - gae_lambda
+    - 0.95
+  - - gamma
+    - 0.99
+  - - learning_rate
+    - 0.0003
+  - - n_envs
+    - 8
+  - - n_epochs
+    - 5
+  - - n_steps
+    - 256
+  - - n_timesteps
+    - 1000000.0
+  - - normalize
+    - false
+  - - policy
+    - MlpPolicy
+  - - policy_kwargs
+    - dict(net_arch=dict(pi=[256, 256], vf=[256, 256]))
