@@ -13,8 +13,8 @@ from sb3_rirl.experiments import agents, cli, showcase, zoo
 
 ROOT = Path(__file__).resolve().parents[1] / agents.AGENTS_DIR
 SHIPPED = agents.find_agents(ROOT)
-#: the issue's budget for everything under trained-agents/
-MAX_BYTES = 30 * 2**20
+#: the issue's budget for everything under trained-agents/ (30 MB)
+MAX_BYTES = 30_000_000
 
 
 def test_agents_are_shipped_for_the_store_and_the_memory_benchmarks():
