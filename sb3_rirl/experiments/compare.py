@@ -657,7 +657,6 @@ def collect(out: str | os.PathLike, specs: Sequence[RunSpec]) -> None:
     test: list[dict[str, Any]] = []
     runs: list[dict[str, Any]] = []
     curves: list[dict[str, Any]] = []
-    fields = [k for k in evaluation.EpisodeMetrics.__dataclass_fields__ if k != "info"]
     for spec in specs:
         folder = run_dir(out, spec)
         for row in (
@@ -685,13 +684,12 @@ def collect(out: str | os.PathLike, specs: Sequence[RunSpec]) -> None:
             }
         )
     test.extend({"algo": "expert", "train_seed": -1, **e.row()} for e in expert)
-    fields += sorted({k for r in test for k in r if k.startswith(evaluation.INFO_PREFIX)})
     _write_rows(
         out / "training.csv",
         training,
         ["algo", "train_seed", "episode", "timesteps", "return", "length", "time"],
     )
-    _write_rows(out / "evaluation.csv", test, ["algo", "train_seed", *fields])
+    evaluation.write_episode_rows(out / "evaluation.csv", test, ("algo", "train_seed"))
     _write_rows(out / "runs.csv", runs, ["algo", "train_seed", "timesteps", "wall_time_s"])
     if curves:
         _write_rows(out / "curves.csv", curves, ["algo", "train_seed", *evaluation.CURVE_FIELDS])

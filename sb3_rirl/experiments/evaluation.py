@@ -194,75 +194,59 @@ def evaluate_model(
     Stochastic actions of a gSDE policy (``use_sde``) draw their exploration matrix from ``seed`` and redraw
     it every ``sde_sample_freq`` steps, as in training, rather than keep whatever matrix the model last had.
     """
-    with sde_noise_kept(model):
-        return _evaluate_model(
-            model, env_id, n_episodes, seed, deterministic, n_envs, env_kwargs, normalize_obs, progress
-        )
-
-
-def _evaluate_model(
-    model: BaseAlgorithm,
-    env_id: str,
-    n_episodes: int,
-    seed: int = 0,
-    deterministic: bool = False,
-    n_envs: int = 8,
-    env_kwargs: dict[str, Any] | None = None,
-    normalize_obs: Callable[[Any], Any] | None = None,
-    progress: bool = False,
-) -> list[EpisodeMetrics]:
     if n_episodes < 1:
         raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
-    make = make_env_fn(env_id, env_kwargs)
-    set_random_seed(seed)
-    n_envs = min(n_envs, n_episodes)
-    sde_noise(model, n_envs, 0, deterministic)
-    envs = [make() for _ in range(n_envs)]
-    mode = "deterministic" if deterministic else "stochastic"
-    slot_episode = list(range(n_envs))
-    observations = [env.reset(seed=seed + i)[0] for i, env in enumerate(envs)]
-    returns, lengths = np.zeros(n_envs), np.zeros(n_envs, dtype=int)
-    active = np.ones(n_envs, dtype=bool)
-    episode_start = np.ones(n_envs, dtype=bool)
-    state = None
-    next_episode, step = n_envs, 0
-    results: dict[int, EpisodeMetrics] = {}
-    bar = _progress(n_episodes, f"evaluate {mode}") if progress else None
-    while active.any():
-        obs = _stack(observations)
-        if normalize_obs is not None:
-            obs = normalize_obs(obs)
-        actions, state = model.predict(
-            obs, state=state, episode_start=episode_start, deterministic=deterministic
-        )
-        episode_start = np.zeros(n_envs, dtype=bool)
-        step += 1
-        sde_noise(model, n_envs, step, deterministic)
-        for j in np.flatnonzero(active):
-            obs_j, reward, terminated, truncated, info = envs[j].step(actions[j])
-            returns[j] += float(reward)
-            lengths[j] += 1
-            observations[j] = obs_j
-            if terminated or truncated:
-                ep = slot_episode[j]
-                results[ep] = _episode_metrics(
-                    mode, ep, seed + ep, returns[j], lengths[j], info, bool(terminated)
-                )
-                if bar is not None:
-                    bar.update(1)
-                episode_start[j] = True
-                returns[j], lengths[j] = 0.0, 0
-                if next_episode < n_episodes:
-                    slot_episode[j] = next_episode
-                    observations[j] = envs[j].reset(seed=seed + next_episode)[0]
-                    next_episode += 1
-                else:
-                    active[j] = False
-    if bar is not None:
-        bar.close()
-    for env in envs:
-        env.close()
-    return [results[i] for i in range(n_episodes)]
+    with sde_noise_kept(model):
+        make = make_env_fn(env_id, env_kwargs)
+        set_random_seed(seed)
+        n_envs = min(n_envs, n_episodes)
+        sde_noise(model, n_envs, 0, deterministic)
+        envs = [make() for _ in range(n_envs)]
+        mode = "deterministic" if deterministic else "stochastic"
+        slot_episode = list(range(n_envs))
+        observations = [env.reset(seed=seed + i)[0] for i, env in enumerate(envs)]
+        returns, lengths = np.zeros(n_envs), np.zeros(n_envs, dtype=int)
+        active = np.ones(n_envs, dtype=bool)
+        episode_start = np.ones(n_envs, dtype=bool)
+        state = None
+        next_episode, step = n_envs, 0
+        results: dict[int, EpisodeMetrics] = {}
+        bar = _progress(n_episodes, f"evaluate {mode}") if progress else None
+        while active.any():
+            obs = _stack(observations)
+            if normalize_obs is not None:
+                obs = normalize_obs(obs)
+            actions, state = model.predict(
+                obs, state=state, episode_start=episode_start, deterministic=deterministic
+            )
+            episode_start = np.zeros(n_envs, dtype=bool)
+            step += 1
+            sde_noise(model, n_envs, step, deterministic)
+            for j in np.flatnonzero(active):
+                obs_j, reward, terminated, truncated, info = envs[j].step(actions[j])
+                returns[j] += float(reward)
+                lengths[j] += 1
+                observations[j] = obs_j
+                if terminated or truncated:
+                    ep = slot_episode[j]
+                    results[ep] = _episode_metrics(
+                        mode, ep, seed + ep, returns[j], lengths[j], info, bool(terminated)
+                    )
+                    if bar is not None:
+                        bar.update(1)
+                    episode_start[j] = True
+                    returns[j], lengths[j] = 0.0, 0
+                    if next_episode < n_episodes:
+                        slot_episode[j] = next_episode
+                        observations[j] = envs[j].reset(seed=seed + next_episode)[0]
+                        next_episode += 1
+                    else:
+                        active[j] = False
+        if bar is not None:
+            bar.close()
+        for env in envs:
+            env.close()
+        return [results[i] for i in range(n_episodes)]
 
 
 def evaluate_expert(
@@ -450,11 +434,18 @@ def write_episodes_csv(
     path: str | os.PathLike, episodes: Sequence[EpisodeMetrics], extra: dict[str, Any] | None = None
 ) -> None:
     """Per-episode rows (``extra`` columns first, e.g. algo and seed in a comparison)."""
-    rows = [{**(extra or {}), **e.row()} for e in episodes]
-    fields = [*(extra or {}), *(k for k in EpisodeMetrics.__dataclass_fields__ if k != "info")]
+    write_episode_rows(path, [{**(extra or {}), **e.row()} for e in episodes], tuple(extra or {}))
+
+
+def write_episode_rows(
+    path: str | os.PathLike, rows: Sequence[dict[str, Any]], first: Sequence[str] = ()
+) -> None:
+    """Rows of :meth:`EpisodeMetrics.row` (plus the ``first`` columns, e.g. algo and train_seed) as a CSV:
+    the metric columns, then every ``info.<key>`` column any row has (empty where a row lacks it)."""
+    fields = [*first, *(k for k in EpisodeMetrics.__dataclass_fields__ if k != "info")]
     fields += sorted({k for r in rows for k in r if k.startswith(INFO_PREFIX)})
     with open(path, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=fields, restval="")
+        writer = csv.DictWriter(f, fieldnames=fields, restval="", extrasaction="ignore")
         writer.writeheader()
         writer.writerows(rows)
 

@@ -118,15 +118,8 @@ def demo(
             found = evaluation.add_expert_reference(found, expert)
         rows.extend({"algo": agent.algo, "train_seed": agent.provenance["seed"], **e.row()} for e in found)
     rows.extend({"algo": "expert", "train_seed": -1, **e.row()} for e in expert)
-    fields = [k for k in evaluation.EpisodeMetrics.__dataclass_fields__ if k != "info"]
-    fields += sorted({k for r in rows for k in r if k.startswith(evaluation.INFO_PREFIX)})
     paths: dict[str, Path] = {"evaluation.csv": out / "evaluation.csv"}
-    with open(paths["evaluation.csv"], "w", newline="") as f:
-        import csv
-
-        writer = csv.DictWriter(f, fieldnames=["algo", "train_seed", *fields], extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows(rows)
+    evaluation.write_episode_rows(paths["evaluation.csv"], rows, ("algo", "train_seed"))
     paths[DEMO_TABLE] = out / DEMO_TABLE
     paths[DEMO_TABLE].write_text(compact_table(rows, shipped, env_id))
     name, fig = report.cdf_figure(plt, out, rows, [a.algo for a in shipped], f"shipped agents, {env_id}")

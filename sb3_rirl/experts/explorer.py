@@ -58,7 +58,14 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_rirl.envs.config import StoreConfig, get_config
 from sb3_rirl.envs.world import LIDAR_CLASSES, N_LIDAR_CLASSES, ObservationLayout
-from sb3_rirl.experts.planning import Grid, dijkstra_to_goal, lookahead_point, pure_pursuit, update_stall
+from sb3_rirl.experts.planning import (
+    Grid,
+    backoff_step,
+    dijkstra_to_goal,
+    lookahead_point,
+    pure_pursuit,
+    update_stall,
+)
 
 # lidar classes as decoded from the one-hot (0 = no return within range)
 WALL = 1 + LIDAR_CLASSES.index("wall")
@@ -949,13 +956,7 @@ class ExplorerController:
         return self._guard(a0, a1)
 
     def _backoff(self) -> np.ndarray:
-        s = self.plan
-        s.backoff -= 1
-        if s.backoff == 0:
-            s.need_plan = True
-            s.block_shoppers = True
-        turn = 0.6 if s.n_backoffs % 2 else -0.6
-        return self._guard(-0.5, turn, count_stall=False)
+        return self._guard(*backoff_step(self.plan), count_stall=False)
 
     def _guard(self, a0: float, a1: float, count_stall: bool = True) -> np.ndarray:
         """Scale the speed down until the move keeps clear of everything mapped (rotation is always safe)."""

@@ -244,3 +244,13 @@ def update_stall(state: Any, params: Any, wanted: bool, stopped: bool, count_sta
     elif state.stall >= params.stall_replan and state.stall % params.stall_replan == 0:
         state.need_plan = True
         state.block_shoppers = True
+
+
+def backoff_step(state: Any) -> tuple[float, float]:
+    """One step of a back-off (started by :func:`update_stall`): reverse slowly, turning to alternating
+    sides between back-offs; when it ends, replan around shoppers. Returns ``(speed, steering)``."""
+    state.backoff -= 1
+    if state.backoff == 0:
+        state.need_plan = True
+        state.block_shoppers = True
+    return -0.5, 0.6 if state.n_backoffs % 2 else -0.6

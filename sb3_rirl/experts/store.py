@@ -31,6 +31,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from sb3_rirl.experts.base import ScriptedExpert
 from sb3_rirl.experts.planning import (
     Grid,
+    backoff_step,
     dijkstra_to_goal,
     lookahead_point,
     pure_pursuit,
@@ -265,13 +266,7 @@ class StoreController:
 
     def _backoff(self, snap: Snapshot) -> np.ndarray:
         """Reverse slowly, turning (alternating sides between back-offs), then replan."""
-        s = self.state
-        s.backoff -= 1
-        if s.backoff == 0:
-            s.need_plan = True
-            s.block_shoppers = True
-        turn = 0.6 if s.n_backoffs % 2 else -0.6
-        return self._guard(snap, -0.5, turn, count_stall=False)
+        return self._guard(snap, *backoff_step(self.state), count_stall=False)
 
     def _guard(self, snap: Snapshot, a0: float, a1: float, count_stall: bool = True) -> np.ndarray:
         """Scale the speed down until the move is collision-free (rotation is always safe)."""
