@@ -37,6 +37,7 @@ import contextlib
 import copy
 import functools
 import importlib
+import json
 import multiprocessing
 import os
 import platform
@@ -310,6 +311,11 @@ def packaged_hyperparams(name: str, args: argparse.Namespace) -> tuple[Any, dict
         and hyperparams.get("demonstrations") is None
     ):
         hyperparams["n_demo_episodes"] = args.demo_episodes
+    if args.discriminator_kwargs and source in ADVERSARIAL_ALGOS:
+        hyperparams["discriminator_kwargs"] = {
+            **(hyperparams.get("discriminator_kwargs") or {}),
+            **json.loads(args.discriminator_kwargs),
+        }
     return policy, hyperparams
 
 
@@ -582,6 +588,12 @@ def parse_args() -> argparse.Namespace:
         help="--packaged: override the demonstration episodes the adversarial entries record (smoke tests)",
     )
     parser.add_argument(
+        "--discriminator-kwargs",
+        default=None,
+        help="--packaged: a JSON object merged into the adversarial entries' discriminator_kwargs, e.g. "
+        "'{\"gradient_penalty_interval\": 1}'",
+    )
+    parser.add_argument(
         "--rss", action="store_true", help="print the peak RSS (MiB) of each measurement (--packaged) or run"
     )
     parser.add_argument(
@@ -610,7 +622,7 @@ def parse_args() -> argparse.Namespace:
         unknown = [a for a in args.algos if a not in ALGO_NAMES]
         if unknown:
             parser.error(f"without --packaged choose from {', '.join(ALGO_NAMES)}; not {', '.join(unknown)}")
-        packaged_only = ["n_envs_list", "demo_episodes"]
+        packaged_only = ["n_envs_list", "demo_episodes", "discriminator_kwargs"]
         given = [f"--{k.replace('_', '-')}" for k in packaged_only if getattr(args, k) is not None]
         if args.no_subprocess:
             given.append("--no-subprocess")

@@ -119,6 +119,10 @@ class DiscriminatorConfig:
     :param gradient_penalty: weight of a WGAN-GP style penalty ``(|grad_x logit| - 1)^2`` on inputs
         interpolated between expert and policy samples (0 disables it); ``None``: 10 for the recurrent D
         (it keeps the recurrent D's reward informative: ``docs/results.md``), 0 for the MLP D
+    :param gradient_penalty_interval: lazy regularisation (Karras et al. 2020, StyleGAN2): the penalty is
+        computed on every ``k``-th update of D (counted across rollouts) and weighted ``k`` times, so its
+        average weight is unchanged; it is most of a recurrent D's training time (a double backward
+        through the LSTM), and 1 computes it on every update
     :param label_smoothing: one-sided smoothing: expert targets are ``1 - label_smoothing``
     :param max_accuracy: stop this rollout's D updates once the batch accuracy reaches it (``None``: never)
     :param context: how the recurrent D scores the buffer. ``"window"`` (default): every step from a window
@@ -143,6 +147,7 @@ class DiscriminatorConfig:
     n_updates: int = 4
     batch_size: int | None = None
     gradient_penalty: float | None = None
+    gradient_penalty_interval: int = 1
     label_smoothing: float = 0.0
     max_accuracy: float | None = None
     context: str = "window"
@@ -233,6 +238,7 @@ def resolve_discriminator_kwargs(
     # penalty keeps its reward informative (docs/results.md, "The discriminator's reward")
     penalty = cfg.gradient_penalty if cfg.gradient_penalty is not None else (10.0 if recurrent else 0.0)
     number_in("discriminator_kwargs['gradient_penalty']", penalty, 0.0, float("inf"))
+    positive_int("discriminator_kwargs['gradient_penalty_interval']", cfg.gradient_penalty_interval)
     number_in("discriminator_kwargs['label_smoothing']", cfg.label_smoothing, 0.0, 0.5, high_open=True)
     if cfg.max_accuracy is not None:
         number_in("discriminator_kwargs['max_accuracy']", cfg.max_accuracy, 0.5, 1.0)
@@ -430,6 +436,8 @@ class AdversarialMixin(HostAlgorithm):
         self.demo_expert = demo_expert
         self.discriminator_kwargs = discriminator_kwargs
         self.disc_seconds_total = 0.0
+        #: D's gradient steps so far (saved: the lazy penalty's phase survives save/load and resume)
+        self.disc_updates_total = 0
         self._disc_rng: np.random.Generator | None = None
         self._compound_normalizer: CompoundRewardNormalizer | None = None
         self._imitation_reward_rms: RunningMeanStd | None = None
@@ -787,20 +795,28 @@ class AdversarialMixin(HostAlgorithm):
         noise = self._disc_rng.standard_normal(tuple(features.shape), dtype=np.float32)
         return features + std * th.as_tensor(noise, device=features.device)
 
-    def _gradient_penalty(self, expert: th.Tensor, policy: th.Tensor, mask: th.Tensor) -> th.Tensor:
+    def _interpolated(self, expert: th.Tensor, policy: th.Tensor) -> th.Tensor:
+        """Windows on random lines between expert and policy windows (one mixing weight per pair)."""
         assert self._disc_rng is not None
         eps = th.as_tensor(
             self._disc_rng.random((expert.shape[0], 1, 1)), dtype=th.float32, device=self.device
         )
-        mixed = (eps * expert + (1.0 - eps) * policy).detach().requires_grad_(True)
-        logits = self.discriminator.window_logits(mixed)
+        return (eps * expert + (1.0 - eps) * policy).detach().requires_grad_(True)
+
+    @staticmethod
+    def _gradient_penalty(mixed: th.Tensor, logits: th.Tensor, mask: th.Tensor) -> th.Tensor:
+        """WGAN-GP's ``(|grad_x logit| - 1)^2`` at the interpolated inputs ``mixed``, per valid step."""
         (grad,) = th.autograd.grad((logits * mask).sum(), mixed, create_graph=True)
         return masked_mean((grad.norm(dim=-1) - 1.0) ** 2, mask)
 
     def _discriminator_loss(
-        self, buffer: RolloutBuffer, n: int, length: int, with_penalty: bool
+        self, buffer: RolloutBuffer, n: int, length: int, penalty_weight: float
     ) -> tuple[th.Tensor, dict[str, float]]:
-        """BCE loss (expert -> 1 - label_smoothing, policy -> 0) on fresh batches, and its statistics."""
+        """BCE loss (expert -> 1 - label_smoothing, policy -> 0) on fresh batches, and its statistics.
+
+        ``penalty_weight > 0`` adds the gradient penalty. Expert, policy (and interpolated) windows go
+        through D in one batch.
+        """
         cfg, disc = self._disc_config, self.discriminator
         e_obs, e_act, e_mask = self._expert_windows(n, length)
         p_obs, p_act, p_mask = self._policy_windows(buffer, n, length)
@@ -808,7 +824,10 @@ class AdversarialMixin(HostAlgorithm):
         policy = self._noisy(self._features(p_obs, p_act, (n, length)))
         em = th.as_tensor(e_mask, dtype=th.float32, device=self.device)
         pm = th.as_tensor(p_mask, dtype=th.float32, device=self.device)
-        le, lp = disc.window_logits(expert), disc.window_logits(policy)
+        batch = [expert, policy]
+        if penalty_weight > 0:
+            batch.append(self._interpolated(expert, policy))
+        le, lp, *lm = disc.window_logits(th.cat(batch)).split(n)
         target = th.full_like(le, 1.0 - cfg.label_smoothing)
         loss_e = masked_mean(F.binary_cross_entropy_with_logits(le, target, reduction="none"), em)
         loss_p = masked_mean(F.binary_cross_entropy_with_logits(lp, th.zeros_like(lp), reduction="none"), pm)
@@ -820,10 +839,10 @@ class AdversarialMixin(HostAlgorithm):
             "expert_estimate": masked_mean(th.sigmoid(le), em).item(),
             "policy_estimate": masked_mean(th.sigmoid(lp), pm).item(),
         }
-        if with_penalty:
-            penalty = self._gradient_penalty(expert, policy, em * pm)
+        if lm:
+            penalty = self._gradient_penalty(batch[2], lm[0], em * pm)
             stats["grad_penalty"] = penalty.item()
-            loss = loss + float(cfg.gradient_penalty or 0.0) * penalty
+            loss = loss + penalty_weight * penalty
         return loss, stats
 
     def train_discriminator(self, buffer: RolloutBuffer) -> dict[str, float]:
@@ -835,14 +854,18 @@ class AdversarialMixin(HostAlgorithm):
         assert cfg.window_length is not None and cfg.batch_size is not None, "resolved in _setup_model"
         length = int(cfg.window_length) if disc.is_recurrent else 1
         n = int(cfg.batch_size)
-        use_penalty = float(cfg.gradient_penalty or 0.0) > 0 and cfg.n_updates > 0
+        penalty = float(cfg.gradient_penalty or 0.0) if cfg.n_updates > 0 else 0.0
+        interval = int(cfg.gradient_penalty_interval)
         history: list[dict[str, float]] = []
         n_steps_taken = 0
         disc.train()
         # cuDNN LSTMs have no double backward, which the gradient penalty needs
-        with th.backends.cudnn.flags(enabled=not use_penalty), th.set_grad_enabled(cfg.n_updates > 0):
+        with th.backends.cudnn.flags(enabled=penalty == 0), th.set_grad_enabled(cfg.n_updates > 0):
             for _ in range(max(cfg.n_updates, 1)):
-                loss, stats = self._discriminator_loss(buffer, n, length, use_penalty)
+                penalised = self.disc_updates_total % interval == 0
+                loss, stats = self._discriminator_loss(
+                    buffer, n, length, penalty * interval if penalised else 0.0
+                )
                 history.append(stats)
                 accuracy = 0.5 * (stats["expert_acc"] + stats["policy_acc"])
                 if cfg.n_updates == 0 or (cfg.max_accuracy is not None and accuracy >= cfg.max_accuracy):
@@ -851,8 +874,10 @@ class AdversarialMixin(HostAlgorithm):
                 loss.backward()
                 disc.optimizer.step()
                 n_steps_taken += 1
+                self.disc_updates_total += 1
         disc.eval()
-        out = {key: float(np.mean([h[key] for h in history])) for key in history[0]}
+        keys = dict.fromkeys(key for h in history for key in h)  # the lazy penalty is in some batches only
+        out = {key: float(np.mean([h[key] for h in history if key in h])) for key in keys}
         out["n_updates"] = float(n_steps_taken)
         out["learning_rate"] = float(learning_rate)
         return out

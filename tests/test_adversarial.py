@@ -21,6 +21,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 from sb3_rirl.gail import GAIL
 from sb3_rirl.gail_recurrent import REWARD_FORMS, imitation_reward, relabel_rewards
 from sb3_rirl.iadrl import IADRL
+from sb3_rirl.networks.discriminator import MlpDiscriminator, RecurrentDiscriminator
 from sb3_rirl.rirl import RIRL
 
 N_STEPS = 16
@@ -246,6 +247,44 @@ def test_gradient_penalty_label_smoothing_and_accuracy_cap_run(demos):
     assert model._imitation_reward_rms.count > 1
 
 
+@pytest.mark.parametrize("interval", [1, 3])
+def test_lazy_gradient_penalty_every_kth_update_with_k_times_the_weight(demos, interval):
+    kwargs = dict(TINY_RECURRENT_D, gradient_penalty=2.0, gradient_penalty_interval=interval, n_updates=2)
+    model = tiny_rirl(cartpole_env(), demos, discriminator_kwargs=kwargs)
+    exact_loss = model._discriminator_loss
+    weights = []
+
+    def spy(buffer, n, length, penalty_weight):
+        weights.append(penalty_weight)
+        return exact_loss(buffer, n, length, penalty_weight)
+
+    model._discriminator_loss = spy
+    model.learn(3 * N_STEPS * model.n_envs)  # 3 rollouts, 6 updates of D, counted across rollouts
+    expected = [2.0 * interval if i % interval == 0 else 0.0 for i in range(6)]
+    assert weights == expected and model.disc_updates_total == 6
+
+
+def test_lazy_penalty_phase_survives_save_and_load(demos, tmp_path):
+    kwargs = dict(TINY_RECURRENT_D, gradient_penalty=1.0, gradient_penalty_interval=4, n_updates=3)
+    model = tiny_rirl(cartpole_env(), demos, discriminator_kwargs=kwargs)
+    model.learn(N_STEPS)
+    model.save(tmp_path / "m.zip")
+    loaded = RIRL.load(tmp_path / "m.zip", env=cartpole_env(), demonstrations=demos)
+    assert loaded.disc_updates_total == model.disc_updates_total == 3 * model.num_timesteps // (N_STEPS * model.n_envs)
+
+
+@pytest.mark.parametrize("cls", [RecurrentDiscriminator, MlpDiscriminator])
+def test_one_batch_through_d_equals_expert_and_policy_apart(cls):
+    """The loss runs expert, policy and interpolated windows through D together: D treats them apart."""
+    env = cartpole_env()
+    d = cls(env.observation_space, env.action_space, net_arch=[8])
+    x = th.randn(6, 5, d.input_dim)
+    with th.no_grad():
+        together = d.window_logits(x)
+        apart = th.cat([d.window_logits(x[:2]), d.window_logits(x[2:4]), d.window_logits(x[4:])])
+    assert together.shape == (6, 5) and th.allclose(together, apart, atol=1e-6)
+
+
 def test_accuracy_cap_stops_discriminator_updates(demos):
     model = tiny_rirl(
         cartpole_env(), demos, discriminator_kwargs=dict(TINY_RECURRENT_D, max_accuracy=0.9, n_updates=5)
@@ -346,6 +385,11 @@ def test_demonstrations_from_a_path(tmp_path, demos):
         ),
         ({"discriminator_kwargs": {"learning_rate": "exp_3"}}, ValueError, "must look like 'lin_3e-4'"),
         ({"discriminator_kwargs": {"gradient_penalty": -1.0}}, ValueError, "gradient_penalty"),
+        (
+            {"discriminator_kwargs": {"gradient_penalty_interval": 0}},
+            ValueError,
+            "gradient_penalty_interval'\\] must be a positive",
+        ),
         ({"discriminator_kwargs": {"label_smoothing": 0.5}}, ValueError, "label_smoothing"),
         ({"discriminator_kwargs": {"max_accuracy": 0.2}}, ValueError, "max_accuracy"),
         ({"discriminator_kwargs": {"activation_fn": "relu"}}, ValueError, "activation_fn"),
