@@ -270,7 +270,11 @@ def test_lazy_penalty_phase_survives_save_and_load(demos, tmp_path):
     model.learn(N_STEPS)
     model.save(tmp_path / "m.zip")
     loaded = RIRL.load(tmp_path / "m.zip", env=cartpole_env(), demonstrations=demos)
-    assert loaded.disc_updates_total == model.disc_updates_total == 3 * model.num_timesteps // (N_STEPS * model.n_envs)
+    assert (
+        loaded.disc_updates_total
+        == model.disc_updates_total
+        == 3 * model.num_timesteps // (N_STEPS * model.n_envs)
+    )
 
 
 @pytest.mark.parametrize("cls", [RecurrentDiscriminator, MlpDiscriminator])
