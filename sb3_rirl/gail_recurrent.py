@@ -795,17 +795,18 @@ class AdversarialMixin(HostAlgorithm):
         noise = self._disc_rng.standard_normal(tuple(features.shape), dtype=np.float32)
         return features + std * th.as_tensor(noise, device=features.device)
 
-    def _interpolated(self, expert: th.Tensor, policy: th.Tensor) -> th.Tensor:
-        """Windows on random lines between expert and policy windows (one mixing weight per pair)."""
+    def _gradient_penalty(self, expert: th.Tensor, policy: th.Tensor, mask: th.Tensor) -> th.Tensor:
+        """WGAN-GP's ``(|grad_x logit| - 1)^2`` at inputs on random lines between expert and policy windows.
+
+        The interpolated windows get their own forward pass: in one batch with the others, the double
+        backward would run through all of them.
+        """
         assert self._disc_rng is not None
         eps = th.as_tensor(
             self._disc_rng.random((expert.shape[0], 1, 1)), dtype=th.float32, device=self.device
         )
-        return (eps * expert + (1.0 - eps) * policy).detach().requires_grad_(True)
-
-    @staticmethod
-    def _gradient_penalty(mixed: th.Tensor, logits: th.Tensor, mask: th.Tensor) -> th.Tensor:
-        """WGAN-GP's ``(|grad_x logit| - 1)^2`` at the interpolated inputs ``mixed``, per valid step."""
+        mixed = (eps * expert + (1.0 - eps) * policy).detach().requires_grad_(True)
+        logits = self.discriminator.window_logits(mixed)
         (grad,) = th.autograd.grad((logits * mask).sum(), mixed, create_graph=True)
         return masked_mean((grad.norm(dim=-1) - 1.0) ** 2, mask)
 
@@ -814,8 +815,7 @@ class AdversarialMixin(HostAlgorithm):
     ) -> tuple[th.Tensor, dict[str, float]]:
         """BCE loss (expert -> 1 - label_smoothing, policy -> 0) on fresh batches, and its statistics.
 
-        ``penalty_weight > 0`` adds the gradient penalty. Expert, policy (and interpolated) windows go
-        through D in one batch.
+        Expert and policy windows go through D in one batch; ``penalty_weight > 0`` adds the gradient penalty.
         """
         cfg, disc = self._disc_config, self.discriminator
         e_obs, e_act, e_mask = self._expert_windows(n, length)
@@ -824,10 +824,7 @@ class AdversarialMixin(HostAlgorithm):
         policy = self._noisy(self._features(p_obs, p_act, (n, length)))
         em = th.as_tensor(e_mask, dtype=th.float32, device=self.device)
         pm = th.as_tensor(p_mask, dtype=th.float32, device=self.device)
-        batch = [expert, policy]
-        if penalty_weight > 0:
-            batch.append(self._interpolated(expert, policy))
-        le, lp, *lm = disc.window_logits(th.cat(batch)).split(n)
+        le, lp = disc.window_logits(th.cat([expert, policy])).split(n)
         target = th.full_like(le, 1.0 - cfg.label_smoothing)
         loss_e = masked_mean(F.binary_cross_entropy_with_logits(le, target, reduction="none"), em)
         loss_p = masked_mean(F.binary_cross_entropy_with_logits(lp, th.zeros_like(lp), reduction="none"), pm)
@@ -839,8 +836,8 @@ class AdversarialMixin(HostAlgorithm):
             "expert_estimate": masked_mean(th.sigmoid(le), em).item(),
             "policy_estimate": masked_mean(th.sigmoid(lp), pm).item(),
         }
-        if lm:
-            penalty = self._gradient_penalty(batch[2], lm[0], em * pm)
+        if penalty_weight > 0:
+            penalty = self._gradient_penalty(expert, policy, em * pm)
             stats["grad_penalty"] = penalty.item()
             loss = loss + penalty_weight * penalty
         return loss, stats

@@ -279,7 +279,7 @@ def test_lazy_penalty_phase_survives_save_and_load(demos, tmp_path):
 
 @pytest.mark.parametrize("cls", [RecurrentDiscriminator, MlpDiscriminator])
 def test_one_batch_through_d_equals_expert_and_policy_apart(cls):
-    """The loss runs expert, policy and interpolated windows through D together: D treats them apart."""
+    """The loss runs expert and policy windows through D together: D treats them apart."""
     env = cartpole_env()
     d = cls(env.observation_space, env.action_space, net_arch=[8])
     x = th.randn(6, 5, d.input_dim)
