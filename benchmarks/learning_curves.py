@@ -88,7 +88,8 @@ def main() -> None:
     summary = report.curve_summary(rows, args.metric)
     digits = 1 if args.metric == "mean_return" else 2
     what = args.metric.replace("_", " ")
-    labels = [item.partition("=")[0] for item in args.runs]
+    # a label may name several folders (their seeds are pooled)
+    labels = list(dict.fromkeys(item.partition("=")[0] for item in args.runs))
 
     import matplotlib
 
