@@ -12,17 +12,16 @@ episodes that ended before ``--limit`` steps (and how many episodes the bin hold
 from __future__ import annotations
 
 import argparse
-import csv
 from pathlib import Path
 
 import numpy as np
+from stable_baselines3.common.monitor import load_results
 
 
-def read_monitor(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """Episode lengths and the env steps at each episode's end (cumulated over the file's episodes)."""
-    with open(path) as f:
-        next(f)  # the Monitor's JSON header line
-        lengths = np.array([int(row["l"]) for row in csv.DictReader(f)], dtype=np.int64)
+def read_monitor(folder: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Episode lengths of a run folder's Monitor file(s) in time order (SB3's ``load_results``), and the
+    env steps at each episode's end."""
+    lengths = load_results(str(folder))["l"].to_numpy(dtype=np.int64)
     return lengths, np.cumsum(lengths)
 
 
@@ -37,12 +36,12 @@ def main() -> None:
     for item in args.runs:
         label, _, target = item.partition("=")
         folder, _, algo = target.partition(":")
-        paths = sorted(Path(folder).glob(f"runs/{algo}/seed_*/zoo/{algo}/*/monitor.csv"))
-        if not paths:
+        runs = sorted({p.parent for p in Path(folder).glob(f"runs/{algo}/seed_*/zoo/{algo}/*/*monitor.csv")})
+        if not runs:
             raise SystemExit(f"no monitor.csv for {item}")
-        for path in paths:
-            seed = path.parents[3].name
-            lengths, ends = read_monitor(path)
+        for run in runs:
+            seed = run.parents[2].name
+            lengths, ends = read_monitor(run)
             cells = []
             for low in range(0, int(ends[-1]), args.bin):
                 inside = (ends > low) & (ends <= low + args.bin)
