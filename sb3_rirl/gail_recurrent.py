@@ -65,8 +65,13 @@ from sb3_rirl.common.host import HostAlgorithm
 from sb3_rirl.common.seeding import derive_seed, global_rng_preserved
 from sb3_rirl.common.utils import Observations, map_obs, masked_mean, number_in, positive_int
 from sb3_rirl.demos import Demonstrations, describe_space, record
-from sb3_rirl.demos.windows import sample_windows
-from sb3_rirl.networks.discriminator import Discriminator, RecurrentDiscriminator, check_discriminator_spaces
+from sb3_rirl.demos.windows import Windows, sample_windows
+from sb3_rirl.networks.discriminator import (
+    Discriminator,
+    LSTMState,
+    RecurrentDiscriminator,
+    check_discriminator_spaces,
+)
 
 __all__ = [
     "REWARD_FORMS",
@@ -129,10 +134,17 @@ class DiscriminatorConfig:
         of at most ``window_length`` steps that ends at it and starts from a zero state, the context D is
         trained on (the windows reach back into the previous rollout); ``"carried"``: D's state carried per
         env across rollouts and reset only at episode starts, like the policy's (a step deep into a long
-        episode is then scored from a state D never saw in training)
+        episode is then scored from a state D never saw in training); ``"stored"``: scored as
+        ``"carried"``, and trained as R2D2 trains a recurrent Q-network (Kapturowski et al. 2019): each
+        window starts from the state D carried into its first step (stored per step by a pass over the
+        rollout and over the whole expert episodes before D's updates) refreshed by ``burn_in`` steps of
+        the current D, so D is trained on the contexts it scores with
     :param context_stride: with ``context="window"``, score ``context_stride`` steps per window: each step
         then sees between ``window_length - context_stride + 1`` and ``window_length`` steps; 1 is the
         exact sliding window, larger strides cost ``window_length / context_stride`` times less;
+        ``None``: ``window_length // 4``
+    :param burn_in: with ``context="stored"``, steps before each training window run through the current D
+        (without loss) from the stored state, cut at the episode's start and at the rollout's start;
         ``None``: ``window_length // 4``
     :param input_noise: standard deviation of Gaussian noise added to D's inputs (features) in training
         (a regulariser: 0 disables it)
@@ -152,12 +164,20 @@ class DiscriminatorConfig:
     max_accuracy: float | None = None
     context: str = "window"
     context_stride: int | None = None
+    burn_in: int | None = None
     input_noise: float = 0.0
 
 
-_RECURRENT_ONLY = ("lstm_hidden_size", "n_lstm_layers", "window_length", "context", "context_stride")
+_RECURRENT_ONLY = (
+    "lstm_hidden_size",
+    "n_lstm_layers",
+    "window_length",
+    "context",
+    "context_stride",
+    "burn_in",
+)
 #: the recurrent D's ways of scoring a rollout (``discriminator_kwargs["context"]``)
-CONTEXTS = ("window", "carried")
+CONTEXTS = ("window", "carried", "stored")
 
 
 def _learning_rate_schedule(value: float | str | Schedule) -> Schedule:
@@ -252,6 +272,8 @@ def resolve_discriminator_kwargs(
         raise ValueError(
             f"discriminator_kwargs['context_stride'] ({stride}) must be <= window_length ({window_length})"
         )
+    burn_in = cfg.burn_in if cfg.burn_in is not None else window_length // 4
+    positive_int("discriminator_kwargs['burn_in']", burn_in, minimum=0)
     number_in("discriminator_kwargs['input_noise']", cfg.input_noise, 0.0, float("inf"))
     return DiscriminatorConfig(
         **{
@@ -260,6 +282,7 @@ def resolve_discriminator_kwargs(
             "batch_size": batch_size,
             "window_length": window_length,
             "context_stride": stride,
+            "burn_in": burn_in,
             "gradient_penalty": float(penalty),
         }
     )
@@ -521,6 +544,8 @@ class AdversarialMixin(HostAlgorithm):
         )
         self._disc_state = self.discriminator.initial_state(self.n_envs, self.device)
         self._disc_context: tuple[th.Tensor, th.Tensor] | None = None
+        #: context "stored": D's per-step states of this rollout and of the expert episodes
+        self._stored_states: dict[str, LSTMState] | None = None
         if self._compound_normalizer is None:  # set in __init__; restored from the file by load
             self._compound_normalizer = CompoundRewardNormalizer(self.n_envs)
         if self._disc_rng is None:
@@ -672,6 +697,7 @@ class AdversarialMixin(HostAlgorithm):
             *super()._excluded_save_params(),
             "_disc_state",
             "_disc_context",
+            "_stored_states",
             "last_relabel_stats",
             "_env_reward_recorder",
             "_demonstrations",
@@ -768,7 +794,7 @@ class AdversarialMixin(HostAlgorithm):
 
     def _policy_windows(
         self, buffer: RolloutBuffer, n: int, length: int
-    ) -> tuple[Observations, np.ndarray, np.ndarray]:
+    ) -> tuple[Observations, np.ndarray, np.ndarray, LSTMState | None]:
         """``n`` windows of ``length`` steps of one env, cut at episode starts and at the rollout's end.
 
         Sampled like the expert's (:func:`~sb3_rirl.demos.windows.sample_windows`): first step uniform over
@@ -777,14 +803,86 @@ class AdversarialMixin(HostAlgorithm):
         rng = self._disc_rng
         assert rng is not None
         windows = sample_windows(buffer.episode_starts, n, length, rng)
-        obs = windows.take_obs(buffer.observations)
-        return obs, self._buffer_actions(windows.take(buffer.actions)), windows.mask
+        obs, actions = buffer.observations, self._buffer_actions(buffer.actions)
+        state = self._window_states("policy", windows, buffer.episode_starts, obs, actions)
+        return windows.take_obs(obs), windows.take(actions), windows.mask, state
 
-    def _expert_windows(self, n: int, length: int) -> tuple[Observations, np.ndarray, np.ndarray]:
+    def _expert_windows(
+        self, n: int, length: int
+    ) -> tuple[Observations, np.ndarray, np.ndarray, LSTMState | None]:
         demos = self._demonstrations
         assert demos is not None and self._disc_rng is not None, "demonstrations are resolved in learn()"
-        obs, actions, mask = demos.windows(n, length, self._disc_rng)
-        return self._expert_observations(obs), actions, mask
+        windows = demos.sample_windows(n, length, self._disc_rng)
+        obs = self._expert_observations(windows.take_obs(demos.observations, zero_padding=True))
+        state = self._window_states(
+            "expert", windows, demos.episode_starts, demos.observations, demos.actions
+        )
+        return obs, windows.take(demos.actions, zero_padding=True), windows.mask, state
+
+    # ------------------------------------------------------------------ stored states (context "stored")
+    def _store_states(self, buffer: RolloutBuffer) -> dict[str, LSTMState]:
+        """D's state entering every step: of the rollout (carried from the previous one, as D scores it)
+        and of every expert episode (from a zero state at its start), under the current D."""
+        disc, demos, carried = self.discriminator, self._demonstrations, self._disc_state
+        assert isinstance(disc, RecurrentDiscriminator) and demos is not None and carried is not None
+        n_steps, n_envs = buffer.buffer_size, buffer.n_envs
+        obs = map_obs(buffer.observations, lambda a: a.swapaxes(0, 1))
+        actions = self._buffer_actions(buffer.actions).swapaxes(0, 1)
+        starts = th.as_tensor(buffer.episode_starts.T, dtype=th.float32, device=self.device)
+        # the expert episodes side by side, (n_episodes, longest), padded with their last step
+        first, lengths = demos.episode_starts.nonzero()[0], demos.episode_lengths
+        index = first[:, None] + np.minimum(np.arange(lengths.max())[None], lengths[:, None] - 1)
+        e_obs = self._expert_observations(map_obs(demos.observations, lambda a: a[index]))
+        e_starts = th.zeros(index.shape, device=self.device)
+        e_starts[:, 0] = 1.0
+        with th.no_grad():
+            features = self._features(obs, actions, (n_envs, n_steps))
+            (h, c), _ = disc.stepwise_states(features, starts, carried)
+            e_features = self._features(e_obs, demos.actions[index], index.shape)
+            (eh, ec), _ = disc.stepwise_states(
+                e_features, e_starts, disc.initial_state(len(first), self.device)
+            )
+        episode = demos.episode_index
+        step = th.as_tensor(np.arange(len(demos)) - first[episode])
+        ep = th.as_tensor(episode)
+        # (longest, layers, n_episodes, H) -> (N, layers, 1, H): the 1-D step layout as one env
+        return {"policy": (h, c), "expert": (eh[step, :, ep][:, :, None], ec[step, :, ep][:, :, None])}
+
+    def _window_states(
+        self,
+        key: str,
+        windows: Windows,
+        episode_starts: np.ndarray,
+        observations: Observations,
+        actions: np.ndarray,
+    ) -> LSTMState | None:
+        """The state each window starts from with context ``"stored"`` (else ``None``: a zero state): the
+        stored state ``burn_in`` steps before it (not before its episode's or its rollout's first step), run
+        through those steps by the current D."""
+        if self._stored_states is None:
+            return None
+        disc = self.discriminator
+        assert isinstance(disc, RecurrentDiscriminator)
+        h_all, c_all = self._stored_states[key]  # (T, layers, E, H)
+        grid = np.asarray(episode_starts).reshape(len(episode_starts), -1).astype(bool)
+        last_start = np.maximum.accumulate(np.where(grid, np.arange(len(grid))[:, None], 0), axis=0)
+        t0, env = windows.steps[:, 0], windows.env
+        burn = int(self._disc_config.burn_in or 0)
+        b0 = np.maximum(t0 - burn, last_start[t0, env])
+        b0_t, env_t = th.as_tensor(b0), th.as_tensor(env)
+        # (n, layers, H) -> (layers, n, H)
+        state = (h_all[b0_t, :, env_t].transpose(0, 1), c_all[b0_t, :, env_t].transpose(0, 1))
+        if burn == 0:
+            return state
+        positions = t0[:, None] - burn + np.arange(burn)[None]
+        active = positions >= b0[:, None]
+        steps = Windows(windows.rollout, np.maximum(positions, 0), env, active, active[:, 0], windows.ndim)
+        obs = steps.take_obs(observations)
+        if key == "expert":
+            obs = self._expert_observations(obs)
+        with th.no_grad():
+            features = self._features(obs, steps.take(actions), active.shape)
+            return disc.burn_in(features, th.as_tensor(active, device=self.device), state)
 
     def _noisy(self, features: th.Tensor) -> th.Tensor:
         """``features`` plus Gaussian noise of std ``input_noise`` (from D's own stream), or as they are."""
@@ -795,8 +893,15 @@ class AdversarialMixin(HostAlgorithm):
         noise = self._disc_rng.standard_normal(tuple(features.shape), dtype=np.float32)
         return features + std * th.as_tensor(noise, device=features.device)
 
-    def _gradient_penalty(self, expert: th.Tensor, policy: th.Tensor, mask: th.Tensor) -> th.Tensor:
-        """WGAN-GP's ``(|grad_x logit| - 1)^2`` at inputs on random lines between expert and policy windows.
+    def _gradient_penalty(
+        self,
+        expert: th.Tensor,
+        policy: th.Tensor,
+        mask: th.Tensor,
+        states: tuple[LSTMState, LSTMState] | None = None,
+    ) -> th.Tensor:
+        """WGAN-GP's ``(|grad_x logit| - 1)^2`` at inputs on random lines between expert and policy windows
+        (and, given the windows' start ``states``, from the states on the same lines).
 
         The interpolated windows get their own forward pass: in one batch with the others, the double
         backward would run through all of them.
@@ -806,7 +911,12 @@ class AdversarialMixin(HostAlgorithm):
             self._disc_rng.random((expert.shape[0], 1, 1)), dtype=th.float32, device=self.device
         )
         mixed = (eps * expert + (1.0 - eps) * policy).detach().requires_grad_(True)
-        logits = self.discriminator.window_logits(mixed)
+        state = None
+        if states is not None:
+            w = eps.view(1, -1, 1)
+            (he, ce), (hp, cp) = states
+            state = (w * he + (1.0 - w) * hp, w * ce + (1.0 - w) * cp)
+        logits = self.discriminator.window_logits(mixed, state)
         (grad,) = th.autograd.grad((logits * mask).sum(), mixed, create_graph=True)
         return masked_mean((grad.norm(dim=-1) - 1.0) ** 2, mask)
 
@@ -818,13 +928,17 @@ class AdversarialMixin(HostAlgorithm):
         Expert and policy windows go through D in one batch; ``penalty_weight > 0`` adds the gradient penalty.
         """
         cfg, disc = self._disc_config, self.discriminator
-        e_obs, e_act, e_mask = self._expert_windows(n, length)
-        p_obs, p_act, p_mask = self._policy_windows(buffer, n, length)
+        e_obs, e_act, e_mask, e_state = self._expert_windows(n, length)
+        p_obs, p_act, p_mask, p_state = self._policy_windows(buffer, n, length)
         expert = self._noisy(self._features(e_obs, e_act, (n, length)))
         policy = self._noisy(self._features(p_obs, p_act, (n, length)))
         em = th.as_tensor(e_mask, dtype=th.float32, device=self.device)
         pm = th.as_tensor(p_mask, dtype=th.float32, device=self.device)
-        le, lp = disc.window_logits(th.cat([expert, policy])).split(n)
+        states, state = None, None
+        if e_state is not None and p_state is not None:  # context "stored"
+            states = (e_state, p_state)
+            state = (th.cat([e_state[0], p_state[0]], 1), th.cat([e_state[1], p_state[1]], 1))
+        le, lp = disc.window_logits(th.cat([expert, policy]), state).split(n)
         target = th.full_like(le, 1.0 - cfg.label_smoothing)
         loss_e = masked_mean(F.binary_cross_entropy_with_logits(le, target, reduction="none"), em)
         loss_p = masked_mean(F.binary_cross_entropy_with_logits(lp, th.zeros_like(lp), reduction="none"), pm)
@@ -837,7 +951,7 @@ class AdversarialMixin(HostAlgorithm):
             "policy_estimate": masked_mean(th.sigmoid(lp), pm).item(),
         }
         if penalty_weight > 0:
-            penalty = self._gradient_penalty(expert, policy, em * pm)
+            penalty = self._gradient_penalty(expert, policy, em * pm, states)
             stats["grad_penalty"] = penalty.item()
             loss = loss + penalty_weight * penalty
         return loss, stats
@@ -855,6 +969,8 @@ class AdversarialMixin(HostAlgorithm):
         interval = int(cfg.gradient_penalty_interval)
         history: list[dict[str, float]] = []
         n_steps_taken = 0
+        stored = disc.is_recurrent and cfg.context == "stored"
+        self._stored_states = self._store_states(buffer) if stored else None
         disc.train()
         # cuDNN LSTMs have no double backward, which the gradient penalty needs
         with th.backends.cudnn.flags(enabled=penalty == 0), th.set_grad_enabled(cfg.n_updates > 0):

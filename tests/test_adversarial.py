@@ -18,6 +18,7 @@ from adversarial_fixtures import (
 )
 from stable_baselines3.common.vec_env import VecNormalize
 
+from sb3_rirl.demos.windows import sample_windows
 from sb3_rirl.gail import GAIL
 from sb3_rirl.gail_recurrent import REWARD_FORMS, imitation_reward, relabel_rewards
 from sb3_rirl.iadrl import IADRL
@@ -190,6 +191,80 @@ def test_windowed_scoring_equals_each_step_from_its_own_window(demos, stride):
     assert not np.allclose(offline, carried, atol=1e-4)
 
 
+def _stored_model(demos, **disc):
+    """RIRL with context "stored" after 3 rollouts of 3 envs with short episodes (the buffer holds the last)."""
+    kwargs = dict(TINY_RECURRENT_D, context="stored", window_length=6, **disc)
+    model = tiny_rirl(cartpole_env(n_envs=3, max_episode_steps=9), demos, cls=make_probe(RIRL),
+                      discriminator_kwargs=kwargs)  # fmt: skip
+    model.learn(3 * 3 * N_STEPS)
+    return model
+
+
+def _logits_from(disc, features, state):
+    with th.no_grad():
+        return disc.window_logits(features, state).numpy()
+
+
+def test_stored_states_are_the_carried_states_of_the_rollout_and_of_the_expert(demos):
+    """With D frozen, a window from the stored state of its first step scores as carrying D's state does
+    (the rollout's, from the previous rollout; the expert's, from its episode's start), and a burn-in from
+    an earlier stored state arrives at the same state."""
+    model = _stored_model(demos, n_updates=0, burn_in=3)
+    disc, last = model.discriminator, model.records[-1]  # the buffer as D saw it (the last rollout)
+    starts, obs, actions = last["episode_starts"], last["observations"], last["actions"]
+    assert starts[1:].any()
+    (h, c), length = model._stored_states["policy"], 6
+    obs_t = th.as_tensor(obs.swapaxes(0, 1))
+    features = disc.features(obs_t, th.as_tensor(actions.swapaxes(0, 1)), obs_t.shape[:2])
+    for env in range(starts.shape[1]):
+        for t0 in range(0, N_STEPS - length + 1):
+            got = _logits_from(
+                disc,
+                features[env : env + 1, t0 : t0 + length],
+                (h[t0][:, env : env + 1], c[t0][:, env : env + 1]),
+            )
+            later = starts[t0 + 1 : t0 + length, env]
+            n = length if not later.any() else 1 + int(np.argmax(later))  # up to the next episode start
+            assert np.allclose(got[0, :n], last["logits"][t0 : t0 + n, env], atol=1e-5)
+    # the expert's states: each episode carried from its first step
+    eh, ec = model._stored_states["expert"]
+    first = demos.episode_slices[1].start
+    e_obs, e_act = (np.array(a) for a in demos.transitions())
+    e_feat = disc.features(th.as_tensor(e_obs[first:]), th.as_tensor(e_act[first:]), (len(e_obs) - first,))
+    carried = model.discriminator_logits(e_obs[first:], e_act[first:], context="carried")
+    for k in (0, 5, 20):
+        got = _logits_from(disc, e_feat[None, k : k + length], (eh[first + k], ec[first + k]))
+        assert np.allclose(got[0], carried[k : k + length], atol=1e-5)
+    # burn-in from 3 steps earlier (or the episode's start) reproduces the stored state under the same D
+    windows = sample_windows(starts, 40, length, np.random.default_rng(1))
+    b_h, b_c = model._window_states("policy", windows, starts, obs, actions)
+    t0, env = th.as_tensor(windows.steps[:, 0]), th.as_tensor(windows.env)
+    assert np.allclose(b_h.numpy(), h[t0, :, env].transpose(0, 1).numpy(), atol=1e-5)
+    assert np.allclose(b_c.numpy(), c[t0, :, env].transpose(0, 1).numpy(), atol=1e-5)
+    assert (windows.steps[:, 0] >= 3).any() and (h[t0].abs().sum() > 0)
+
+
+def test_stored_context_trains_with_the_penalty_scores_as_carried_and_round_trips(demos, tmp_path):
+    model = _stored_model(demos, n_updates=2, gradient_penalty=1.0, burn_in=2)
+    assert (
+        model.last_relabel_stats["disc/grad_penalty"] > 0 and model.last_relabel_stats["disc/n_updates"] == 2
+    )
+    disc, obs, actions = model.discriminator, *demos.transitions()
+    n = demos.episode_slices[0].stop
+    stored = model.discriminator_logits(obs[:n], actions[:n])
+    assert np.array_equal(stored, model.discriminator_logits(obs[:n], actions[:n], context="carried"))
+    assert not np.allclose(
+        stored, model.discriminator_logits(obs[:n], actions[:n], context="window"), atol=1e-4
+    )
+    model.save(tmp_path / "m")
+    loaded = RIRL.load(tmp_path / "m", env=cartpole_env(n_envs=3, max_episode_steps=9), demonstrations=demos)
+    assert loaded._disc_config.context == "stored" and loaded._disc_config.burn_in == 2
+    assert np.array_equal(stored, loaded.discriminator_logits(obs[:n], actions[:n]))
+    loaded.learn(3 * N_STEPS)  # the stored states are rebuilt by the next rollout, not saved
+    assert loaded._stored_states is not None and "_stored_states" in loaded._excluded_save_params()
+    assert disc is model.discriminator
+
+
 def test_discriminator_trains_and_logs_every_key(demos):
     model = tiny_rirl(cartpole_env(), demos, mu=0.0, reward_form="logit")
     before = [p.detach().clone() for p in model.discriminator.parameters()]
@@ -313,7 +388,7 @@ def test_expert_observations_normalised_with_the_vecnormalize_stats(demos):
     model.learn(2 * N_STEPS)
     assert not np.allclose(env.obs_rms.mean, 0.0)
     state = model._disc_rng.bit_generator.state
-    obs, _, _ = model._expert_windows(5, 4)
+    obs, _, _, _ = model._expert_windows(5, 4)
     model._disc_rng.bit_generator.state = state
     raw, _, _ = demos.windows(5, 4, model._disc_rng)
     assert np.allclose(obs, env.normalize_obs(raw))
@@ -401,7 +476,7 @@ def test_demonstrations_from_a_path(tmp_path, demos):
         (
             {"discriminator_kwargs": {"context": "full"}},
             ValueError,
-            r"'context'\] must be one of \['window', 'carried'\]",
+            r"'context'\] must be one of \['window', 'carried', 'stored'\]",
         ),
         (
             {"discriminator_kwargs": {"context_stride": 9}},
@@ -414,6 +489,7 @@ def test_demonstrations_from_a_path(tmp_path, demos):
             "context_stride'\\] must be a positive",
         ),
         ({"discriminator_kwargs": {"input_noise": -0.1}}, ValueError, "input_noise"),
+        ({"discriminator_kwargs": {"burn_in": -1}}, ValueError, r"burn_in'\] must be an integer >= 0"),
     ],
 )
 def test_invalid_arguments_fail_at_construction(kwargs, error, match):

@@ -96,8 +96,10 @@ def test_fuzz_constructor_arguments(key, value, cls):
 @FUZZ
 @given(key=st.sampled_from(["net_arch", "lstm_hidden_size", "window_length", "learning_rate", "n_updates",
                             "batch_size", "gradient_penalty", "label_smoothing", "max_accuracy", "context",
-                            "context_stride", "input_noise", "n_lstm_layers", "gradient_penalty_interval"]),
-       value=st.one_of(NUMBERS, st.lists(st.integers(-1, 4), max_size=2), st.sampled_from(["window", "lin_1e-3"])))  # fmt: skip
+                            "context_stride", "input_noise", "n_lstm_layers", "gradient_penalty_interval",
+                            "burn_in"]),
+       value=st.one_of(NUMBERS, st.lists(st.integers(-1, 4), max_size=2),
+                       st.sampled_from(["window", "stored", "lin_1e-3"])))  # fmt: skip
 def test_fuzz_discriminator_kwargs(key, value):
     try:
         model = RIRL("MlpLstmPolicy", cartpole_env(), demonstrations=cartpole_demos(1, 20), n_steps=16, batch_size=16,

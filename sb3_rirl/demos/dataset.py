@@ -16,7 +16,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from sb3_rirl.common.utils import Observations, map_obs
 from sb3_rirl.demos import fileformat
 from sb3_rirl.demos.spaces import data_mismatches, describe_space, space_mismatches
-from sb3_rirl.demos.windows import sample_windows
+from sb3_rirl.demos.windows import Windows, sample_windows
 
 _NUMERIC_KINDS = "biuf"  # bool, signed / unsigned integer, float
 _IMITATION_HINT = (
@@ -300,6 +300,19 @@ class Demonstrations:
             nxt = shift(self.observations, self.final_observations)
         return self.observations, self.actions, nxt, dones
 
+    def sample_windows(self, n: int, length: int, rng: np.random.Generator) -> Windows:
+        """Where :meth:`windows` cuts its windows: a :class:`~sb3_rirl.demos.windows.Windows` of the 1-D
+        step layout (the same draws from ``rng``)."""
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
+            raise ValueError(f"n must be a non-negative integer, got {n!r}")
+        if isinstance(length, bool) or not isinstance(length, (int, np.integer)) or length < 1:
+            raise ValueError(f"length must be a positive integer, got {length!r}")
+        if not isinstance(rng, np.random.Generator):
+            raise TypeError(
+                f"rng must be a numpy.random.Generator (np.random.default_rng(seed)), got {type(rng).__name__}"
+            )
+        return sample_windows(self.episode_starts, int(n), int(length), rng)
+
     def windows(
         self, n: int, length: int, rng: np.random.Generator
     ) -> tuple[Observations, np.ndarray, np.ndarray]:
@@ -311,15 +324,7 @@ class Demonstrations:
         and ``mask`` is False there (``mask[:, 0]`` is always True). Returns ``(obs (n, L, *obs_shape), actions (n, L, *act_shape), mask (n, L) bool)``;
         for Dict observations ``obs`` is a dict of such arrays.
         """
-        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
-            raise ValueError(f"n must be a non-negative integer, got {n!r}")
-        if isinstance(length, bool) or not isinstance(length, (int, np.integer)) or length < 1:
-            raise ValueError(f"length must be a positive integer, got {length!r}")
-        if not isinstance(rng, np.random.Generator):
-            raise TypeError(
-                f"rng must be a numpy.random.Generator (np.random.default_rng(seed)), got {type(rng).__name__}"
-            )
-        windows = sample_windows(self.episode_starts, int(n), int(length), rng)
+        windows = self.sample_windows(n, length, rng)
         obs = windows.take_obs(self.observations, zero_padding=True)
         return obs, windows.take(self.actions, zero_padding=True), windows.mask
 

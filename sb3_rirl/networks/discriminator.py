@@ -173,8 +173,9 @@ class Discriminator(nn.Module):
         """The recurrent state of ``n_envs`` fresh episodes (``None`` without memory)."""
         return None
 
-    def window_logits(self, features: th.Tensor) -> th.Tensor:
-        """Logits ``(n, L)`` of windows of features ``(n, L, input_dim)``, each starting from a zero state."""
+    def window_logits(self, features: th.Tensor, state: LSTMState | None = None) -> th.Tensor:
+        """Logits ``(n, L)`` of windows of features ``(n, L, input_dim)``, each starting from a zero state
+        or, for the recurrent D, from ``state`` (``(n_layers, n, hidden)`` each)."""
         raise NotImplementedError
 
     def sequence_logits(
@@ -201,7 +202,7 @@ class MlpDiscriminator(Discriminator):
         super().__init__(observation_space, action_space, net_arch, activation_fn)
         self.head = self._head(self.input_dim)
 
-    def window_logits(self, features: th.Tensor) -> th.Tensor:
+    def window_logits(self, features: th.Tensor, state: LSTMState | None = None) -> th.Tensor:
         return self.head(features).squeeze(-1)
 
     def sequence_logits(
@@ -236,10 +237,36 @@ class RecurrentDiscriminator(Discriminator):
         shape = (self.lstm.num_layers, n_envs, self.lstm.hidden_size)
         return th.zeros(shape, device=device), th.zeros(shape, device=device)
 
-    def window_logits(self, features: th.Tensor) -> th.Tensor:
-        # (n, L, F) -> (L, n, F); zero initial state; masked positions only follow the valid ones (causal)
-        out, _ = self.lstm(features.transpose(0, 1))
+    def window_logits(self, features: th.Tensor, state: LSTMState | None = None) -> th.Tensor:
+        # (n, L, F) -> (L, n, F); masked positions only follow the valid ones (causal)
+        out, _ = self.lstm(features.transpose(0, 1), state)
         return self.head(out).squeeze(-1).transpose(0, 1)
+
+    def stepwise_states(
+        self, features: th.Tensor, episode_starts: th.Tensor, state: LSTMState
+    ) -> tuple[LSTMState, LSTMState]:
+        """The state entering every step of ``n_seq`` sequences ``(n_seq, T, input_dim)``, reset to zero
+        where ``episode_starts`` ``(n_seq, T)`` is 1: ``(h, c)`` of shape ``(T, n_layers, n_seq, hidden)``,
+        and the state after the last step (what :meth:`sequence_logits` carries)."""
+        h, c = state
+        hs, cs = [], []
+        for t in range(features.shape[1]):
+            keep = (1.0 - episode_starts[:, t]).view(1, -1, 1)
+            h, c = h * keep, c * keep
+            hs.append(h)
+            cs.append(c)
+            _, (h, c) = self.lstm(features[:, t][None], (h, c))
+        return (th.stack(hs), th.stack(cs)), (h, c)
+
+    def burn_in(self, features: th.Tensor, active: th.Tensor, state: LSTMState) -> LSTMState:
+        """``state`` run through the ``active`` steps of ``features`` ``(n, B, input_dim)``; ``active``
+        ``(n, B)`` marks, per sequence, a run of steps that ends at the last one (the state is held before)."""
+        h, c = state
+        for k in range(features.shape[1]):
+            _, (h_next, c_next) = self.lstm(features[:, k][None], (h, c))
+            step = active[:, k].view(1, -1, 1)
+            h, c = th.where(step, h_next, h), th.where(step, c_next, c)
+        return h, c
 
     def sequence_logits(
         self, features: th.Tensor, episode_starts: th.Tensor, state: LSTMState | None
