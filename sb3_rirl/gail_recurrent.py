@@ -76,6 +76,7 @@ from sb3_rirl.networks.discriminator import (
 __all__ = [
     "REWARD_FORMS",
     "CONTEXTS",
+    "STATE_INTERVAL",
     "AdversarialMixin",
     "CompoundRewardNormalizer",
     "DiscriminatorConfig",
@@ -136,16 +137,17 @@ class DiscriminatorConfig:
         env across rollouts and reset only at episode starts, like the policy's (a step deep into a long
         episode is then scored from a state D never saw in training); ``"stored"``: scored as
         ``"carried"``, and trained as R2D2 trains a recurrent Q-network (Kapturowski et al. 2019): each
-        window starts from the state D carried into its first step (stored per step by a pass over the
-        rollout and over the whole expert episodes before D's updates) refreshed by ``burn_in`` steps of
-        the current D, so D is trained on the contexts it scores with
+        window starts from the state D carried into its episode up to there (stored every
+        ``STATE_INTERVAL`` steps by a pass over the rollout and over the whole expert episodes before D's
+        updates), run through the last ``burn_in`` to ``burn_in + STATE_INTERVAL - 1`` steps by the current
+        D, so D is trained on the contexts it scores with
     :param context_stride: with ``context="window"``, score ``context_stride`` steps per window: each step
         then sees between ``window_length - context_stride + 1`` and ``window_length`` steps; 1 is the
         exact sliding window, larger strides cost ``window_length / context_stride`` times less;
         ``None``: ``window_length // 4``
-    :param burn_in: with ``context="stored"``, steps before each training window run through the current D
-        (without loss) from the stored state, cut at the episode's start and at the rollout's start;
-        ``None``: ``window_length // 4``
+    :param burn_in: with ``context="stored"``, the fewest steps before each training window run through
+        the current D (without loss) from a stored state, cut at the episode's start; ``None``:
+        ``window_length // 4``
     :param input_noise: standard deviation of Gaussian noise added to D's inputs (features) in training
         (a regulariser: 0 disables it)
     """
@@ -178,6 +180,8 @@ _RECURRENT_ONLY = (
 )
 #: the recurrent D's ways of scoring a rollout (``discriminator_kwargs["context"]``)
 CONTEXTS = ("window", "carried", "stored")
+#: context "stored": steps between two of D's stored states (the burn-in covers the steps after one)
+STATE_INTERVAL = 16
 
 
 def _learning_rate_schedule(value: float | str | Schedule) -> Schedule:
@@ -821,8 +825,9 @@ class AdversarialMixin(HostAlgorithm):
 
     # ------------------------------------------------------------------ stored states (context "stored")
     def _store_states(self, buffer: RolloutBuffer) -> dict[str, LSTMState]:
-        """D's state entering every step: of the rollout (carried from the previous one, as D scores it)
-        and of every expert episode (from a zero state at its start), under the current D."""
+        """D's state entering every ``STATE_INTERVAL``-th step, under the current D: of the rollout
+        ``(n_grid, layers, n_envs, H)``, carried from the previous one as D scores it, and of every expert
+        episode ``(n_grid, layers, n_episodes, H)``, from a zero state at its start."""
         disc, demos, carried = self.discriminator, self._demonstrations, self._disc_state
         assert isinstance(disc, RecurrentDiscriminator) and demos is not None and carried is not None
         n_steps, n_envs = buffer.buffer_size, buffer.n_envs
@@ -830,23 +835,18 @@ class AdversarialMixin(HostAlgorithm):
         actions = self._buffer_actions(buffer.actions).swapaxes(0, 1)
         starts = th.as_tensor(buffer.episode_starts.T, dtype=th.float32, device=self.device)
         # the expert episodes side by side, (n_episodes, longest), padded with their last step
-        first, lengths = demos.episode_starts.nonzero()[0], demos.episode_lengths
+        first, lengths = np.flatnonzero(demos.episode_starts), demos.episode_lengths
         index = first[:, None] + np.minimum(np.arange(lengths.max())[None], lengths[:, None] - 1)
         e_obs = self._expert_observations(map_obs(demos.observations, lambda a: a[index]))
         e_starts = th.zeros(index.shape, device=self.device)
         e_starts[:, 0] = 1.0
         with th.no_grad():
             features = self._features(obs, actions, (n_envs, n_steps))
-            (h, c), _ = disc.stepwise_states(features, starts, carried)
+            policy, _ = disc.grid_states(features, starts, carried, STATE_INTERVAL)
             e_features = self._features(e_obs, demos.actions[index], index.shape)
-            (eh, ec), _ = disc.stepwise_states(
-                e_features, e_starts, disc.initial_state(len(first), self.device)
-            )
-        episode = demos.episode_index
-        step = th.as_tensor(np.arange(len(demos)) - first[episode])
-        ep = th.as_tensor(episode)
-        # (longest, layers, n_episodes, H) -> (N, layers, 1, H): the 1-D step layout as one env
-        return {"policy": (h, c), "expert": (eh[step, :, ep][:, :, None], ec[step, :, ep][:, :, None])}
+            zero = disc.initial_state(len(first), self.device)
+            expert, _ = disc.grid_states(e_features, e_starts, zero, STATE_INTERVAL)
+        return {"policy": policy, "expert": expert}
 
     def _window_states(
         self,
@@ -856,32 +856,50 @@ class AdversarialMixin(HostAlgorithm):
         observations: Observations,
         actions: np.ndarray,
     ) -> LSTMState | None:
-        """The state each window starts from with context ``"stored"`` (else ``None``: a zero state): the
-        stored state ``burn_in`` steps before it (not before its episode's or its rollout's first step), run
-        through those steps by the current D."""
+        """The state each window starts from with context ``"stored"`` (else ``None``: a zero state).
+
+        Each window's state is D's stored state at a grid step ``burn_in`` to ``burn_in + STATE_INTERVAL - 1``
+        steps before it (or at its episode's start), run through the steps between by the current D.
+        Columns are the rollout's envs (``"policy"``) or the expert's episodes (``"expert"``, from the 1-D
+        layout of ``episode_starts``).
+        """
         if self._stored_states is None:
             return None
         disc = self.discriminator
         assert isinstance(disc, RecurrentDiscriminator)
-        h_all, c_all = self._stored_states[key]  # (T, layers, E, H)
-        grid = np.asarray(episode_starts).reshape(len(episode_starts), -1).astype(bool)
-        last_start = np.maximum.accumulate(np.where(grid, np.arange(len(grid))[:, None], 0), axis=0)
-        t0, env = windows.steps[:, 0], windows.env
-        burn = int(self._disc_config.burn_in or 0)
-        b0 = np.maximum(t0 - burn, last_start[t0, env])
-        b0_t, env_t = th.as_tensor(b0), th.as_tensor(env)
-        # (n, layers, H) -> (layers, n, H)
-        state = (h_all[b0_t, :, env_t].transpose(0, 1), c_all[b0_t, :, env_t].transpose(0, 1))
-        if burn == 0:
+        h_grid, c_grid = self._stored_states[key]
+        t0 = windows.steps[:, 0]
+        starts = np.asarray(episode_starts).astype(bool)
+        if key == "expert":  # column time: the step within its episode, which starts at time 0
+            first = np.flatnonzero(starts)
+            column = np.searchsorted(first, t0, side="right") - 1
+            origin, time, last = first[column], t0 - first[column], np.zeros_like(t0)
+        else:  # column time: the rollout's step; the latest episode start in the column (or the rollout's)
+            grid = starts.reshape(len(starts), -1)
+            last_start = np.maximum.accumulate(np.where(grid, np.arange(len(grid))[:, None], 0), axis=0)
+            column, origin, time = windows.env, np.zeros_like(t0), t0
+            last = last_start[t0, column]
+        burn, interval = int(self._disc_config.burn_in or 0), STATE_INTERVAL
+        g = np.maximum(time - burn, last) // interval * interval  # the grid step the run starts from
+        run_from = np.maximum(g, last)  # an episode that starts after the grid step starts from zero
+        keep = th.as_tensor(run_from == g, dtype=th.float32, device=self.device).view(1, -1, 1)
+        g_t, column_t = th.as_tensor(g // interval), th.as_tensor(column)
+        state = (  # (n, layers, H) -> (layers, n, H)
+            h_grid[g_t, :, column_t].transpose(0, 1) * keep,
+            c_grid[g_t, :, column_t].transpose(0, 1) * keep,
+        )
+        longest = burn + interval - 1
+        if longest == 0:
             return state
-        positions = t0[:, None] - burn + np.arange(burn)[None]
-        active = positions >= b0[:, None]
-        steps = Windows(windows.rollout, np.maximum(positions, 0), env, active, active[:, 0], windows.ndim)
-        obs = steps.take_obs(observations)
+        positions = time[:, None] - longest + np.arange(longest)[None]
+        active = positions >= run_from[:, None]
+        steps = origin[:, None] + np.maximum(positions, 0)
+        run = Windows(windows.rollout, steps, windows.env, active, active[:, 0], windows.ndim)
+        obs = run.take_obs(observations)
         if key == "expert":
             obs = self._expert_observations(obs)
         with th.no_grad():
-            features = self._features(obs, steps.take(actions), active.shape)
+            features = self._features(obs, run.take(actions), active.shape)
             return disc.burn_in(features, th.as_tensor(active, device=self.device), state)
 
     def _noisy(self, features: th.Tensor) -> th.Tensor:

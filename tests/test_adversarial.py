@@ -3,6 +3,8 @@ scoring, logging, demonstrations handling and validation."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch as th
@@ -20,7 +22,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_rirl.demos.windows import sample_windows
 from sb3_rirl.gail import GAIL
-from sb3_rirl.gail_recurrent import REWARD_FORMS, imitation_reward, relabel_rewards
+from sb3_rirl.gail_recurrent import REWARD_FORMS, STATE_INTERVAL, imitation_reward, relabel_rewards
 from sb3_rirl.iadrl import IADRL
 from sb3_rirl.networks.discriminator import MlpDiscriminator, RecurrentDiscriminator
 from sb3_rirl.rirl import RIRL
@@ -200,48 +202,59 @@ def _stored_model(demos, **disc):
     return model
 
 
-def _logits_from(disc, features, state):
+def _window_logits_from_stored_states(model, key, windows, starts, obs, actions):
+    """Logits of ``windows`` of (obs, actions), each from the state ``_window_states`` gives it."""
+    state = model._window_states(key, windows, starts, obs, actions)
+    w_obs = th.as_tensor(windows.take_obs(obs))
+    features = model.discriminator.features(w_obs, th.as_tensor(windows.take(actions)), windows.mask.shape)
     with th.no_grad():
-        return disc.window_logits(features, state).numpy()
+        return model.discriminator.window_logits(features, state).numpy()
 
 
-def test_stored_states_are_the_carried_states_of_the_rollout_and_of_the_expert(demos):
-    """With D frozen, a window from the stored state of its first step scores as carrying D's state does
-    (the rollout's, from the previous rollout; the expert's, from its episode's start), and a burn-in from
-    an earlier stored state arrives at the same state."""
-    model = _stored_model(demos, n_updates=0, burn_in=3)
-    disc, last = model.discriminator, model.records[-1]  # the buffer as D saw it (the last rollout)
+@pytest.mark.parametrize("burn_in", [0, 3, 20])
+def test_windows_from_stored_states_score_as_carrying_d_does(demos, burn_in):
+    """With D frozen, every training window (policy and expert) starts from the state that carrying D's
+    state gives its first step: the rollout's carried from the previous rollout, the expert's from its
+    episode's start, whatever the burn-in and the grid of stored states."""
+    model = _stored_model(demos, n_updates=0, burn_in=burn_in)
+    last, length = model.records[-1], 6  # the buffer as D saw it (the last rollout)
     starts, obs, actions = last["episode_starts"], last["observations"], last["actions"]
-    assert starts[1:].any()
-    (h, c), length = model._stored_states["policy"], 6
-    obs_t = th.as_tensor(obs.swapaxes(0, 1))
-    features = disc.features(obs_t, th.as_tensor(actions.swapaxes(0, 1)), obs_t.shape[:2])
-    for env in range(starts.shape[1]):
-        for t0 in range(0, N_STEPS - length + 1):
-            got = _logits_from(
-                disc,
-                features[env : env + 1, t0 : t0 + length],
-                (h[t0][:, env : env + 1], c[t0][:, env : env + 1]),
-            )
-            later = starts[t0 + 1 : t0 + length, env]
-            n = length if not later.any() else 1 + int(np.argmax(later))  # up to the next episode start
-            assert np.allclose(got[0, :n], last["logits"][t0 : t0 + n, env], atol=1e-5)
-    # the expert's states: each episode carried from its first step
-    eh, ec = model._stored_states["expert"]
-    first = demos.episode_slices[1].start
+    assert starts[1:].any() and N_STEPS > STATE_INTERVAL // 2
+    windows = sample_windows(starts, 64, length, np.random.default_rng(burn_in))
+    got = _window_logits_from_stored_states(model, "policy", windows, starts, obs, actions)
+    expected = windows.take(last["logits"])  # D's carried scores of the rollout
+    assert np.allclose(got[windows.mask], expected[windows.mask], atol=1e-5)
+    # the expert's: each episode carried from its first step (3 episodes of 60 steps: several grid steps)
     e_obs, e_act = (np.array(a) for a in demos.transitions())
-    e_feat = disc.features(th.as_tensor(e_obs[first:]), th.as_tensor(e_act[first:]), (len(e_obs) - first,))
-    carried = model.discriminator_logits(e_obs[first:], e_act[first:], context="carried")
-    for k in (0, 5, 20):
-        got = _logits_from(disc, e_feat[None, k : k + length], (eh[first + k], ec[first + k]))
-        assert np.allclose(got[0], carried[k : k + length], atol=1e-5)
-    # burn-in from 3 steps earlier (or the episode's start) reproduces the stored state under the same D
-    windows = sample_windows(starts, 40, length, np.random.default_rng(1))
-    b_h, b_c = model._window_states("policy", windows, starts, obs, actions)
-    t0, env = th.as_tensor(windows.steps[:, 0]), th.as_tensor(windows.env)
-    assert np.allclose(b_h.numpy(), h[t0, :, env].transpose(0, 1).numpy(), atol=1e-5)
-    assert np.allclose(b_c.numpy(), c[t0, :, env].transpose(0, 1).numpy(), atol=1e-5)
-    assert (windows.steps[:, 0] >= 3).any() and (h[t0].abs().sum() > 0)
+    carried = model.discriminator_logits(e_obs, e_act, episode_starts=demos.episode_starts, context="carried")
+    windows = demos.sample_windows(64, length, np.random.default_rng(burn_in))
+    assert (windows.steps[:, 0] % 60 > STATE_INTERVAL + burn_in).any()
+    got = _window_logits_from_stored_states(model, "expert", windows, demos.episode_starts, e_obs, e_act)
+    assert np.allclose(got[windows.mask], windows.take(carried)[windows.mask], atol=1e-5)
+    # and not what a zero state gives
+    zero = model.discriminator.window_logits(
+        model.discriminator.features(th.as_tensor(windows.take_obs(e_obs)), th.as_tensor(windows.take(e_act)),
+                                     windows.mask.shape)).detach().numpy()  # fmt: skip
+    assert not np.allclose(got[windows.mask], zero[windows.mask], atol=1e-4)
+
+
+def test_burn_in_refreshes_stale_stored_states_with_the_current_d(demos):
+    """After D changes, a burn-in that reaches back to the episode's start gives exactly the current D's
+    carried state; a short one starts from the stale stored state."""
+    model = _stored_model(demos, n_updates=0, burn_in=100)  # longer than the expert's 60-step episodes
+    generator = th.Generator().manual_seed(0)
+    with th.no_grad():  # D changes after the states were stored, as D's updates do
+        for p in model.discriminator.parameters():
+            p.add_(0.3 * th.randn(p.shape, generator=generator))
+    e_obs, e_act = (np.array(a) for a in demos.transitions())
+    current = model.discriminator_logits(e_obs, e_act, episode_starts=demos.episode_starts, context="carried")
+    windows = demos.sample_windows(64, 6, np.random.default_rng(0))
+    fresh = _window_logits_from_stored_states(model, "expert", windows, demos.episode_starts, e_obs, e_act)
+    mask = windows.mask
+    assert np.allclose(fresh[mask], windows.take(current)[mask], atol=1e-5)
+    model._disc_config = dataclasses.replace(model._disc_config, burn_in=0)
+    stale = _window_logits_from_stored_states(model, "expert", windows, demos.episode_starts, e_obs, e_act)
+    assert not np.allclose(stale[mask], windows.take(current)[mask], atol=1e-4)
 
 
 def test_stored_context_trains_with_the_penalty_scores_as_carried_and_round_trips(demos, tmp_path):

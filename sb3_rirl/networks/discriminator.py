@@ -242,20 +242,23 @@ class RecurrentDiscriminator(Discriminator):
         out, _ = self.lstm(features.transpose(0, 1), state)
         return self.head(out).squeeze(-1).transpose(0, 1)
 
-    def stepwise_states(
-        self, features: th.Tensor, episode_starts: th.Tensor, state: LSTMState
+    def grid_states(
+        self, features: th.Tensor, episode_starts: th.Tensor, state: LSTMState, interval: int
     ) -> tuple[LSTMState, LSTMState]:
-        """The state entering every step of ``n_seq`` sequences ``(n_seq, T, input_dim)``, reset to zero
-        where ``episode_starts`` ``(n_seq, T)`` is 1: ``(h, c)`` of shape ``(T, n_layers, n_seq, hidden)``,
-        and the state after the last step (what :meth:`sequence_logits` carries)."""
+        """The state entering every ``interval``-th step (0, interval, ...) of ``n_seq`` sequences
+        ``(n_seq, T, input_dim)``, reset to zero where ``episode_starts`` ``(n_seq, T)`` is 1: ``(h, c)`` of
+        shape ``(ceil(T / interval), n_layers, n_seq, hidden)``, and the state after the last step (what
+        :meth:`sequence_logits` carries)."""
         h, c = state
         hs, cs = [], []
-        for t in range(features.shape[1]):
+        for t in range(0, features.shape[1], interval):
             keep = (1.0 - episode_starts[:, t]).view(1, -1, 1)
-            h, c = h * keep, c * keep
-            hs.append(h)
-            cs.append(c)
-            _, (h, c) = self.lstm(features[:, t][None], (h, c))
+            hs.append(h * keep)
+            cs.append(c * keep)
+            chunk = features[:, t : t + interval]
+            _, (h, c) = process_sequence(
+                chunk.reshape(-1, chunk.shape[-1]), (h, c), episode_starts[:, t : t + interval], self.lstm
+            )
         return (th.stack(hs), th.stack(cs)), (h, c)
 
     def burn_in(self, features: th.Tensor, active: th.Tensor, state: LSTMState) -> LSTMState:
