@@ -75,11 +75,12 @@ def test_default_sizes_follow_the_paper(demos):
     ] * 3
 
 
-def test_rirl_with_mu_one_is_exactly_recurrent_ppo(demos):
+@pytest.mark.parametrize("context", ["window", "stored"])
+def test_rirl_with_mu_one_is_exactly_recurrent_ppo(demos, context):
     env_kwargs = {"max_episode_steps": 20}  # truncations exercise the bootstrap path
     rirl = RIRL(
         MlpLstmPolicy, make_vec_env("CartPoleNoVel-v1", 2, seed=1, env_kwargs=env_kwargs), demonstrations=demos,
-        mu=1.0, policy_kwargs=TINY_POLICY, discriminator_kwargs=TINY_RECURRENT_D, **PPO_ARGS,
+        mu=1.0, policy_kwargs=TINY_POLICY, discriminator_kwargs=dict(TINY_RECURRENT_D, context=context), **PPO_ARGS,
     )  # fmt: skip
     d_init = [p.detach().clone() for p in rirl.discriminator.parameters()]
     rirl.learn(3 * 2 * N_STEPS)  # each model is built and trained in turn: the seed is set at construction
