@@ -129,6 +129,10 @@ class DiscriminatorConfig:
         computed on every ``k``-th update of D (counted across rollouts) and weighted ``k`` times, so its
         average weight is unchanged; it is most of a recurrent D's training time (a double backward
         through the LSTM), and 1 computes it on every update
+    :param gradient_penalty_steps: recurrent D: the penalty is taken at the inputs of this many consecutive
+        steps of each interpolated window (at a random offset drawn per update; the steps before them are
+        run without gradient, as context), so the double backward runs through that many steps instead of
+        the whole window; ``None``: the whole window
     :param label_smoothing: one-sided smoothing: expert targets are ``1 - label_smoothing``
     :param max_accuracy: stop this rollout's D updates once the batch accuracy reaches it (``None``: never)
     :param context: how the recurrent D scores the buffer. ``"window"`` (default): every step from a window
@@ -162,6 +166,7 @@ class DiscriminatorConfig:
     batch_size: int | None = None
     gradient_penalty: float | None = None
     gradient_penalty_interval: int = 1
+    gradient_penalty_steps: int | None = None
     label_smoothing: float = 0.0
     max_accuracy: float | None = None
     context: str = "window"
@@ -177,6 +182,7 @@ _RECURRENT_ONLY = (
     "context",
     "context_stride",
     "burn_in",
+    "gradient_penalty_steps",
 )
 #: the recurrent D's ways of scoring a rollout (``discriminator_kwargs["context"]``)
 CONTEXTS = ("window", "carried", "stored")
@@ -263,6 +269,13 @@ def resolve_discriminator_kwargs(
     penalty = cfg.gradient_penalty if cfg.gradient_penalty is not None else (10.0 if recurrent else 0.0)
     number_in("discriminator_kwargs['gradient_penalty']", penalty, 0.0, float("inf"))
     positive_int("discriminator_kwargs['gradient_penalty_interval']", cfg.gradient_penalty_interval)
+    penalty_steps = cfg.gradient_penalty_steps if cfg.gradient_penalty_steps is not None else window_length
+    positive_int("discriminator_kwargs['gradient_penalty_steps']", penalty_steps)
+    if penalty_steps > window_length:
+        raise ValueError(
+            f"discriminator_kwargs['gradient_penalty_steps'] ({penalty_steps}) must be <= window_length "
+            f"({window_length})"
+        )
     number_in("discriminator_kwargs['label_smoothing']", cfg.label_smoothing, 0.0, 0.5, high_open=True)
     if cfg.max_accuracy is not None:
         number_in("discriminator_kwargs['max_accuracy']", cfg.max_accuracy, 0.5, 1.0)
@@ -288,6 +301,7 @@ def resolve_discriminator_kwargs(
             "context_stride": stride,
             "burn_in": burn_in,
             "gradient_penalty": float(penalty),
+            "gradient_penalty_steps": penalty_steps,
         }
     )
 
@@ -922,18 +936,28 @@ class AdversarialMixin(HostAlgorithm):
         (and, given the windows' start ``states``, from the states on the same lines).
 
         The interpolated windows get their own forward pass: in one batch with the others, the double
-        backward would run through all of them.
+        backward would run through all of them. With ``gradient_penalty_steps`` shorter than the windows,
+        the penalty covers that many steps at a random offset, entered from the state D reaches there.
         """
         assert self._disc_rng is not None
         eps = th.as_tensor(
             self._disc_rng.random((expert.shape[0], 1, 1)), dtype=th.float32, device=self.device
         )
-        mixed = (eps * expert + (1.0 - eps) * policy).detach().requires_grad_(True)
+        mixed = (eps * expert + (1.0 - eps) * policy).detach()
         state = None
         if states is not None:
             w = eps.view(1, -1, 1)
             (he, ce), (hp, cp) = states
             state = (w * he + (1.0 - w) * hp, w * ce + (1.0 - w) * cp)
+        steps = self._disc_config.gradient_penalty_steps
+        if steps is not None and steps < mixed.shape[1]:
+            start = int(self._disc_rng.integers(0, mixed.shape[1] - steps + 1))
+            if start > 0:
+                assert isinstance(self.discriminator, RecurrentDiscriminator), "only it has windows"
+                with th.no_grad():
+                    state = self.discriminator.window_state(mixed[:, :start], state)
+            mixed, mask = mixed[:, start : start + steps], mask[:, start : start + steps]
+        mixed.requires_grad_(True)
         logits = self.discriminator.window_logits(mixed, state)
         (grad,) = th.autograd.grad((logits * mask).sum(), mixed, create_graph=True)
         return masked_mean((grad.norm(dim=-1) - 1.0) ** 2, mask)

@@ -352,6 +352,56 @@ def test_lazy_gradient_penalty_every_kth_update_with_k_times_the_weight(demos, i
     assert weights == expected and model.disc_updates_total == 6
 
 
+@pytest.mark.parametrize("stored", [False, True])
+def test_penalty_on_fewer_steps_is_the_penalty_of_a_sub_window_entered_from_its_state(demos, stored):
+    """``gradient_penalty_steps=p``: the penalty of steps ``[k, k + p)`` of the interpolated windows, entered
+    from the state D reaches at ``k`` (no gradient before it); ``p = window_length`` is the whole window."""
+    length, p, n = TINY_RECURRENT_D["window_length"], 3, 5
+    kwargs = dict(TINY_RECURRENT_D, gradient_penalty=1.0, gradient_penalty_steps=p)
+    model = tiny_rirl(cartpole_env(), demos, discriminator_kwargs=kwargs)
+    model.learn(N_STEPS)
+    d, g = model.discriminator, th.Generator().manual_seed(0)
+    expert, policy = (
+        th.randn(n, length, d.input_dim, generator=g),
+        th.randn(n, length, d.input_dim, generator=g),
+    )
+    mask = th.ones(n, length)
+    mask[0, length - 2 :] = 0.0  # a window cut short
+    hidden = d.lstm.hidden_size
+    states = (
+        tuple(th.randn(1, n, hidden, generator=g) for _ in range(2)),
+        tuple(th.randn(1, n, hidden, generator=g) for _ in range(2)),
+    ) if stored else None  # fmt: skip
+
+    def by_hand(rng):
+        eps = th.as_tensor(rng.random((n, 1, 1)), dtype=th.float32)
+        mixed = eps * expert + (1 - eps) * policy
+        state = None
+        if states is not None:
+            w = eps.view(1, -1, 1)
+            state = tuple(w * e + (1 - w) * q for e, q in zip(*states, strict=True))
+        k = int(rng.integers(0, length - p + 1))
+        with th.no_grad():
+            _, state = d.lstm(mixed[:, :k].transpose(0, 1), state) if k else (None, state)
+        sub = mixed[:, k : k + p].detach().requires_grad_(True)
+        (grad,) = th.autograd.grad((d.window_logits(sub, state) * mask[:, k : k + p]).sum(), sub)
+        return ((grad.norm(dim=-1) - 1) ** 2 * mask[:, k : k + p]).sum() / mask[:, k : k + p].sum()
+
+    rng = np.random.default_rng(7)
+    model._disc_rng = np.random.default_rng(7)
+    assert th.allclose(model._gradient_penalty(expert, policy, mask, states), by_hand(rng), atol=1e-6)
+    assert model._disc_rng.random() == rng.random()  # the same draws: eps, then the offset
+    full = dataclasses.replace(model._disc_config, gradient_penalty_steps=length)
+    model._disc_config, model._disc_rng = full, np.random.default_rng(7)
+    whole = model._gradient_penalty(expert, policy, mask, states)
+    model._disc_config, model._disc_rng = (
+        dataclasses.replace(full, gradient_penalty_steps=None),
+        np.random.default_rng(7),
+    )
+    assert th.equal(model._gradient_penalty(expert, policy, mask, states), whole)  # None: the whole window
+    assert not th.allclose(whole, by_hand(np.random.default_rng(7)), atol=1e-4)
+
+
 def test_lazy_penalty_phase_survives_save_and_load(demos, tmp_path):
     kwargs = dict(TINY_RECURRENT_D, gradient_penalty=1.0, gradient_penalty_interval=4, n_updates=3)
     model = tiny_rirl(cartpole_env(), demos, discriminator_kwargs=kwargs)
@@ -490,6 +540,11 @@ def test_demonstrations_from_a_path(tmp_path, demos):
             {"discriminator_kwargs": {"context": "full"}},
             ValueError,
             r"'context'\] must be one of \['window', 'carried', 'stored'\]",
+        ),
+        (
+            {"discriminator_kwargs": {"gradient_penalty_steps": 9}},
+            ValueError,
+            r"gradient_penalty_steps'\] \(9\) must be <= window_length \(8\)",
         ),
         (
             {"discriminator_kwargs": {"context_stride": 9}},

@@ -97,7 +97,7 @@ def test_fuzz_constructor_arguments(key, value, cls):
 @given(key=st.sampled_from(["net_arch", "lstm_hidden_size", "window_length", "learning_rate", "n_updates",
                             "batch_size", "gradient_penalty", "label_smoothing", "max_accuracy", "context",
                             "context_stride", "input_noise", "n_lstm_layers", "gradient_penalty_interval",
-                            "burn_in"]),
+                            "burn_in", "gradient_penalty_steps"]),
        value=st.one_of(NUMBERS, st.lists(st.integers(-1, 4), max_size=2),
                        st.sampled_from(["window", "stored", "lin_1e-3"])))  # fmt: skip
 def test_fuzz_discriminator_kwargs(key, value):

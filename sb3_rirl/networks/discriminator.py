@@ -242,6 +242,11 @@ class RecurrentDiscriminator(Discriminator):
         out, _ = self.lstm(features.transpose(0, 1), state)
         return self.head(out).squeeze(-1).transpose(0, 1)
 
+    def window_state(self, features: th.Tensor, state: LSTMState | None = None) -> LSTMState:
+        """The state after running windows ``(n, L, input_dim)`` from ``state`` (``None``: zero)."""
+        _, new_state = self.lstm(features.transpose(0, 1), state)
+        return new_state
+
     def grid_states(
         self, features: th.Tensor, episode_starts: th.Tensor, state: LSTMState, interval: int
     ) -> tuple[LSTMState, LSTMState]:
