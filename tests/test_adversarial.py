@@ -355,11 +355,14 @@ def test_lazy_gradient_penalty_every_kth_update_with_k_times_the_weight(demos, i
 @pytest.mark.parametrize("stored", [False, True])
 def test_penalty_on_fewer_steps_is_the_penalty_of_a_sub_window_entered_from_its_state(demos, stored):
     """``gradient_penalty_steps=p``: the penalty of steps ``[k, k + p)`` of the interpolated windows, entered
-    from the state D reaches at ``k`` (no gradient before it); ``p = window_length`` is the whole window."""
+    from the state D reaches at ``k`` (no gradient before it); ``p = window_length`` is the whole window, the
+    default."""
     length, p, n = TINY_RECURRENT_D["window_length"], 3, 5
     kwargs = dict(TINY_RECURRENT_D, gradient_penalty=1.0, gradient_penalty_steps=p)
     model = tiny_rirl(cartpole_env(), demos, discriminator_kwargs=kwargs)
     model.learn(N_STEPS)
+    default = tiny_rirl(cartpole_env(), demos, discriminator_kwargs=dict(TINY_RECURRENT_D))
+    assert default._disc_config.gradient_penalty_steps == length  # the default: the whole window
     d, g = model.discriminator, th.Generator().manual_seed(0)
     expert, policy = (
         th.randn(n, length, d.input_dim, generator=g),
@@ -394,11 +397,16 @@ def test_penalty_on_fewer_steps_is_the_penalty_of_a_sub_window_entered_from_its_
     full = dataclasses.replace(model._disc_config, gradient_penalty_steps=length)
     model._disc_config, model._disc_rng = full, np.random.default_rng(7)
     whole = model._gradient_penalty(expert, policy, mask, states)
-    model._disc_config, model._disc_rng = (
-        dataclasses.replace(full, gradient_penalty_steps=None),
-        np.random.default_rng(7),
-    )
-    assert th.equal(model._gradient_penalty(expert, policy, mask, states), whole)  # None: the whole window
+    model._disc_config = dataclasses.replace(full, gradient_penalty=0.0)  # the whole window by hand
+    mixed_rng = np.random.default_rng(7)
+    eps = th.as_tensor(mixed_rng.random((n, 1, 1)), dtype=th.float32)
+    mixed = (eps * expert + (1 - eps) * policy).requires_grad_(True)
+    state = None
+    if states is not None:
+        w = eps.view(1, -1, 1)
+        state = tuple(w * e + (1 - w) * q for e, q in zip(*states, strict=True))
+    (grad,) = th.autograd.grad((d.window_logits(mixed, state) * mask).sum(), mixed)
+    assert th.allclose(whole, ((grad.norm(dim=-1) - 1) ** 2 * mask).sum() / mask.sum(), atol=1e-6)
     assert not th.allclose(whole, by_hand(np.random.default_rng(7)), atol=1e-4)
 
 
