@@ -376,13 +376,16 @@ def test_penalty_on_fewer_steps_is_the_penalty_of_a_sub_window_entered_from_its_
         tuple(th.randn(1, n, hidden, generator=g) for _ in range(2)),
     ) if stored else None  # fmt: skip
 
-    def by_hand(rng):
+    def interpolated(rng):
+        """The windows and start states on the lines the penalty draws from ``rng``."""
         eps = th.as_tensor(rng.random((n, 1, 1)), dtype=th.float32)
-        mixed = eps * expert + (1 - eps) * policy
-        state = None
-        if states is not None:
-            w = eps.view(1, -1, 1)
-            state = tuple(w * e + (1 - w) * q for e, q in zip(*states, strict=True))
+        mixed, w = eps * expert + (1 - eps) * policy, eps.view(1, -1, 1)
+        if states is None:
+            return mixed, None
+        return mixed, tuple(w * e + (1 - w) * q for e, q in zip(*states, strict=True))
+
+    def by_hand(rng):
+        mixed, state = interpolated(rng)
         k = int(rng.integers(0, length - p + 1))
         with th.no_grad():
             _, state = d.lstm(mixed[:, :k].transpose(0, 1), state) if k else (None, state)
@@ -397,14 +400,9 @@ def test_penalty_on_fewer_steps_is_the_penalty_of_a_sub_window_entered_from_its_
     full = dataclasses.replace(model._disc_config, gradient_penalty_steps=length)
     model._disc_config, model._disc_rng = full, np.random.default_rng(7)
     whole = model._gradient_penalty(expert, policy, mask, states)
-    model._disc_config = dataclasses.replace(full, gradient_penalty=0.0)  # the whole window by hand
-    mixed_rng = np.random.default_rng(7)
-    eps = th.as_tensor(mixed_rng.random((n, 1, 1)), dtype=th.float32)
-    mixed = (eps * expert + (1 - eps) * policy).requires_grad_(True)
-    state = None
-    if states is not None:
-        w = eps.view(1, -1, 1)
-        state = tuple(w * e + (1 - w) * q for e, q in zip(*states, strict=True))
+    # the whole window, by hand
+    mixed, state = interpolated(np.random.default_rng(7))
+    mixed.requires_grad_(True)
     (grad,) = th.autograd.grad((d.window_logits(mixed, state) * mask).sum(), mixed)
     assert th.allclose(whole, ((grad.norm(dim=-1) - 1) ** 2 * mask).sum() / mask.sum(), atol=1e-6)
     assert not th.allclose(whole, by_hand(np.random.default_rng(7)), atol=1e-4)
