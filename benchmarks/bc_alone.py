@@ -8,7 +8,15 @@ differs. Test: the comparisons' episodes (seeds ``eval_seed ..``), both modes::
     python benchmarks/bc_alone.py --env RFIDStoreSmall-v0 --experts scripted explorer --seeds 0 1 2 \\
         --demo-episodes 50 --eval-episodes 200 --out docs/results/bc_alone
 
-Writes ``OUT/bc_alone.csv`` (one row per expert, seed, mode) and prints a markdown table (mean ± 95 %
+Any other id with a registered expert works too (the NoVel ids' twin expert is ``scripted``), on plain
+``make_vec_env`` envs: ``learn(0)`` collects nothing, so an entry's VecNormalize would keep identity
+statistics, and the observations are used raw in BC and in the test alike::
+
+    python benchmarks/bc_alone.py --env CartPoleNoVel-v1 --experts scripted --seeds 0 1 2 \\
+        --demo-episodes 20 --eval-episodes 50 --out docs/results/bc_alone_cartpole
+
+Writes ``OUT/bc_alone.csv`` (one row per expert, seed, mode, with the demonstrations' NLL under the cloned
+policy: ``ln(n_actions)`` is chance for a discrete action) and prints a markdown table (mean ± 95 %
 interval over seeds).
 """
 
@@ -17,11 +25,17 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
+
+
+def _number(value: object) -> float:
+    """A row's value as a float; NaN where the row lacks it (rows written before the key existed)."""
+    return math.nan if value is None or value == "" else float(value)  # type: ignore[arg-type]
 
 
 def main() -> None:
@@ -36,8 +50,11 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
 
+    import rl_zoo3.exp_manager as zoo_exp_manager
     from rl_zoo3.exp_manager import ExperimentManager
+    from stable_baselines3.common.env_util import make_vec_env
 
+    from sb3_rirl.cloning.losses import demo_nll
     from sb3_rirl.envs import make_store_vec_env
     from sb3_rirl.experiments import evaluation, zoo
     from sb3_rirl.experiments.report import t_quantile_975
@@ -57,22 +74,28 @@ def main() -> None:
     hp = zoo.translate_adversarial("rirl", load_hyperparams("rirl", args.env))
     for key in ("n_timesteps", "normalize", "n_envs", "policy"):
         hp.pop(key, None)
-    hp["policy_kwargs"] = (
-        eval(hp["policy_kwargs"]) if isinstance(hp.get("policy_kwargs"), str) else hp.get("policy_kwargs")
-    )  # noqa: S307
+    if isinstance(hp.get("policy_kwargs"), str):  # rl-zoo3 evals it in its exp_manager's namespace
+        hp["policy_kwargs"] = eval(hp["policy_kwargs"], dict(vars(zoo_exp_manager)))  # noqa: S307
+    is_store = args.env.startswith("RFIDStore")
     hp = ExperimentManager._preprocess_schedules(hp)
     hp["n_demo_episodes"] = args.demo_episodes
     for expert in args.experts:
         for seed in args.seeds:
             if (expert, seed) in done:
                 continue
-            env = make_store_vec_env(args.env, n_envs=8, seed=seed)
+            env = (
+                make_store_vec_env(args.env, n_envs=8, seed=seed)
+                if is_store
+                else make_vec_env(args.env, n_envs=8, seed=seed)
+            )
             model = RIRL(
                 "MlpLstmPolicy", env, seed=seed, demo_expert=expert, bc_warm_start=True, verbose=0, **hp
             )
             start = time.time()
             model.learn(0)  # _setup_learn records the demonstrations and runs the warm start; no rollout
             bc_s = time.time() - start
+            assert model.expert_demonstrations is not None
+            nll = demo_nll(model.policy, model.expert_demonstrations, model.device)
             _, summaries = evaluation.evaluate(
                 model, args.env, args.eval_episodes, args.eval_seed, with_expert=True
             )
@@ -88,19 +111,22 @@ def main() -> None:
                         "median_steps": s["median_steps"],
                         "efficiency_vs_expert": s["efficiency_vs_expert"],
                         "collisions_per_1000_steps": s["collisions_per_1000_steps"],
+                        "mean_return": s["mean_return"],
+                        "demo_nll": nll,
                         "bc_seconds": round(bc_s, 1),
                     }
                 )
             with open(path, "w", newline="") as f:
-                writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+                writer = csv.DictWriter(f, fieldnames=list(dict.fromkeys(k for r in rows for k in r)))
                 writer.writeheader()
                 writer.writerows(rows)
             print(json.dumps(rows[-2:]), flush=True)
             env.close()
     print(
-        "\n| demonstrations from | mode | seeds | full-scan % | mean unscanned % | median steps | collisions / 1k |"
+        "\n| demonstrations from | mode | seeds | full-scan % | mean unscanned % | median steps | collisions / 1k "
+        "| test return | demonstrations' NLL |"
     )
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|")
     for expert in args.experts:
         for mode in evaluation.MODES:
             mine = [r for r in rows if r["expert"] == expert and r["mode"] == mode]
@@ -108,13 +134,18 @@ def main() -> None:
                 continue
 
             def cell(key: str, scale: float = 1.0, rows=mine) -> str:
-                v = np.array([float(r[key]) for r in rows]) * scale
+                v = np.array([_number(r.get(key)) for r in rows]) * scale
                 half = t_quantile_975(len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v)) if len(v) > 1 else 0.0
-                return f"{v.mean():.1f} ± {half:.1f} ({' / '.join(f'{x:.0f}' for x in v)})"
+                if np.isnan(v).all():
+                    return "-"
+                mean_digits, seed_digits = (3, 3) if key == "demo_nll" else (1, 0)
+                per_seed = " / ".join(f"{x:.{seed_digits}f}" for x in v)
+                return f"{v.mean():.{mean_digits}f} ± {half:.{mean_digits}f} ({per_seed})"
 
             print(
                 f"| {expert} | {mode} | {len(mine)} | {cell('full_scan_rate', 100)} | {cell('mean_unscanned_pct')} "
-                f"| {cell('median_steps')} | {cell('collisions_per_1000_steps')} |"
+                f"| {cell('median_steps')} | {cell('collisions_per_1000_steps')} | {cell('mean_return')} "
+                f"| {cell('demo_nll')} |"
             )
 
 
