@@ -15,7 +15,7 @@ __all__ = ["ADVERSARIAL_ALGOS", "ALGOS", "get_algo"]
 
 #: The paper's four methods plus the recurrent baseline: RIRL, IADRL, GAIL, PPO and RecurrentPPO.
 #: ``rirl_tuned`` is not a second algorithm: it is RIRL under another name, so that rl-zoo3 reads its own
-#: YAML file (``hyperparams/rirl_tuned.yml``: the best settings measured, docs/results.md); ``rirl`` keeps
+#: YAML file (``hyperparams/rirl_tuned.yml``: the settings that learn fastest, docs/results.md); ``rirl`` keeps
 #: the paper's.
 ALGOS: dict[str, type[BaseAlgorithm]] = {
     "rirl": RIRL,

@@ -1,5 +1,7 @@
-# RIRL (sb3_rirl.rirl.RIRL) with the best settings measured on the store (docs/results.md, docs/tuning.md):
+# RIRL (sb3_rirl.rirl.RIRL) with the settings that learn the store fastest (docs/results.md, docs/tuning.md):
 # the paper's LSTM PPO + LSTM discriminator, with a balanced imitation reward and the BC auxiliary loss.
+# It leads early (Medium: 29 % full-scan at 500k steps, 3 seeds) and falls back later: with the gradient
+# penalty, the paper-faithful rirl.yml is ahead at 3M on Medium (24 % against 10 %) and level at 1M on Small.
 # Everything but the adversarial and BC keys is rirl.yml's (checked by tests/test_zoo.py), so
 # `rirl compare --algos rirl rirl_tuned` sets the paper-faithful configuration against this one.
 # Keys as in rirl.yml, plus the BC options of sb3_rirl.cloning:
