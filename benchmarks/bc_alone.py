@@ -26,11 +26,18 @@ import argparse
 import csv
 import json
 import math
+import os
+import sys
 import time
+import types
 from pathlib import Path
 
 import numpy as np
 import torch
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+import train_speed  # noqa: E402  (a sibling script: the packaged entry, processed as rl-zoo3 does)
 
 
 def _number(value: object) -> float:
@@ -50,15 +57,12 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
 
-    import rl_zoo3.exp_manager as zoo_exp_manager
-    from rl_zoo3.exp_manager import ExperimentManager
     from stable_baselines3.common.env_util import make_vec_env
 
     from sb3_rirl.cloning.losses import demo_nll
     from sb3_rirl.envs import make_store_vec_env
     from sb3_rirl.experiments import evaluation, zoo
     from sb3_rirl.experiments.report import t_quantile_975
-    from sb3_rirl.hyperparams import load_hyperparams
     from sb3_rirl.rirl import RIRL
 
     zoo.register()
@@ -71,14 +75,12 @@ def main() -> None:
             for row in csv.DictReader(f):
                 done.setdefault((row["expert"], int(row["seed"])), []).append(row)
     rows = [r for v in done.values() for r in v]
-    hp = zoo.translate_adversarial("rirl", load_hyperparams("rirl", args.env))
-    for key in ("n_timesteps", "normalize", "n_envs", "policy"):
-        hp.pop(key, None)
-    if isinstance(hp.get("policy_kwargs"), str):  # rl-zoo3 evals it in its exp_manager's namespace
-        hp["policy_kwargs"] = eval(hp["policy_kwargs"], dict(vars(zoo_exp_manager)))  # noqa: S307
+    options = types.SimpleNamespace(
+        env=args.env, n_steps=None, batch_size=None, n_epochs=None, demo_episodes=args.demo_episodes,
+        discriminator_kwargs=None,
+    )  # fmt: skip
+    policy, hp = train_speed.packaged_hyperparams("rirl", options)
     is_store = args.env.startswith("RFIDStore")
-    hp = ExperimentManager._preprocess_schedules(hp)
-    hp["n_demo_episodes"] = args.demo_episodes
     for expert in args.experts:
         for seed in args.seeds:
             if (expert, seed) in done:
@@ -88,9 +90,7 @@ def main() -> None:
                 if is_store
                 else make_vec_env(args.env, n_envs=8, seed=seed)
             )
-            model = RIRL(
-                "MlpLstmPolicy", env, seed=seed, demo_expert=expert, bc_warm_start=True, verbose=0, **hp
-            )
+            model = RIRL(policy, env, seed=seed, demo_expert=expert, bc_warm_start=True, verbose=0, **hp)
             start = time.time()
             model.learn(0)  # _setup_learn records the demonstrations and runs the warm start; no rollout
             bc_s = time.time() - start
