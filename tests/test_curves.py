@@ -73,6 +73,25 @@ def test_curve_summary_mean_and_t_interval_against_hand_values():
     assert report.t_quantile_975(1) == 12.706 and report.t_quantile_975(100) == 1.960
 
 
+def test_curve_summary_cuts_a_rates_interval_at_zero_and_one():
+    rows = [
+        {
+            "algo": "a",
+            "mode": "stochastic",
+            "timesteps": 10,
+            "train_seed": s,
+            "full_scan_rate": v,
+            "mean_return": v,
+        }
+        for s, v in enumerate([0.0, 0.1, 0.95, 1.0])
+    ]
+    rate = report.curve_summary(rows, "full_scan_rate")[("a", "stochastic")]
+    ret = report.curve_summary(rows, "mean_return")[("a", "stochastic")]
+    assert np.allclose(rate["mean"], ret["mean"])
+    assert ret["low"][0] < 0.0 and ret["high"][0] > 1.0  # the raw t interval leaves [0, 1] here
+    assert rate["low"][0] == 0.0 and rate["high"][0] == 1.0
+
+
 def test_compare_with_eval_freq_writes_curves_and_figure(tmp_path):
     out = tmp_path / "cmp"
     args = ["compare", "--env", ENV, "--algos", "ppo_lstm", "--seeds", "2", "--timesteps", "512", "--eval-episodes", "2",

@@ -168,7 +168,8 @@ def curve_summary(
     curves: list[dict[str, Any]], key: str = "mean_return"
 ) -> dict[tuple[str, str], dict[str, Any]]:
     """Per (algo, mode): the evaluation steps and, over seeds, the mean of ``key`` and its 95 % interval
-    (Student t over the seeds' values at each point; a point counts only where every seed has it)."""
+    (Student t over the seeds' values at each point; a point counts only where every seed has it). For a
+    rate (a ``*_rate`` key, a fraction) the interval is cut at [0, 1], the values a rate can take."""
     by: dict[tuple[str, str], dict[int, dict[int, float]]] = defaultdict(lambda: defaultdict(dict))
     for r in curves:
         by[(r["algo"], r["mode"])][int(r["timesteps"])][int(r["train_seed"])] = float(r[key])
@@ -182,8 +183,11 @@ def curve_summary(
             half = t_quantile_975(n_seeds - 1) * values.std(axis=1, ddof=1) / np.sqrt(n_seeds)
         else:
             half = np.zeros_like(mean)
-        out[group] = {"timesteps": np.array(steps), "values": values, "mean": mean, "low": mean - half,
-                      "high": mean + half, "n_seeds": n_seeds}  # fmt: skip
+        low, high = mean - half, mean + half
+        if key.endswith("_rate"):
+            low, high = np.clip(low, 0.0, 1.0), np.clip(high, 0.0, 1.0)
+        out[group] = {"timesteps": np.array(steps), "values": values, "mean": mean, "low": low,
+                      "high": high, "n_seeds": n_seeds}  # fmt: skip
     return out
 
 
