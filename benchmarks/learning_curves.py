@@ -47,10 +47,8 @@ def steps_to(values: np.ndarray, steps: np.ndarray, threshold: float) -> float:
 
 
 def _ci(values: np.ndarray, digits: int = 1) -> str:
-    if values.size < 2:
-        return f"{values.mean():.{digits}f}"
-    half = report.t_quantile_975(values.size - 1) * values.std(ddof=1) / math.sqrt(values.size)
-    return f"{values.mean():.{digits}f} ± {half:.{digits}f}"
+    mean, half = report.mean_interval(values)
+    return f"{mean:.{digits}f}" + (f" ± {half:.{digits}f}" if values.size > 1 else "")
 
 
 def main() -> None:

@@ -164,6 +164,30 @@ def t_quantile_975(dof: int) -> float:
     return _T975[dof - 1] if dof <= len(_T975) else 1.960
 
 
+def mean_interval(values: Sequence[float]) -> tuple[float, float]:
+    """The mean of ``values`` and the half-width of its 95 % Student t interval (0 for one value)."""
+    v = np.asarray(values, dtype=float)
+    if v.size == 0:
+        raise ValueError("need at least one value")
+    if v.size == 1:
+        return float(v[0]), 0.0
+    return float(v.mean()), t_quantile_975(v.size - 1) * float(v.std(ddof=1)) / math.sqrt(v.size)
+
+
+def welch_interval(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float]:
+    """``mean(a) - mean(b)``, the half-width of its 95 % Welch interval and Welch's degrees of freedom
+    (the t quantile is taken at the whole degrees below them, which widens the interval a little)."""
+    x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if x.size < 2 or y.size < 2:
+        raise ValueError(f"Welch's interval needs at least 2 values on each side, got {x.size} and {y.size}")
+    va, vb = x.var(ddof=1) / x.size, y.var(ddof=1) / y.size
+    if va + vb == 0:
+        return float(x.mean() - y.mean()), 0.0, math.inf
+    dof = (va + vb) ** 2 / (va**2 / (x.size - 1) + vb**2 / (y.size - 1))
+    half = t_quantile_975(max(1, int(dof))) * math.sqrt(va + vb)
+    return float(x.mean() - y.mean()), half, float(dof)
+
+
 def curve_summary(
     curves: list[dict[str, Any]], key: str = "mean_return"
 ) -> dict[tuple[str, str], dict[str, Any]]:
