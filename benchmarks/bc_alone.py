@@ -62,7 +62,7 @@ def main() -> None:
     from sb3_rirl.cloning.losses import demo_nll
     from sb3_rirl.envs import make_store_vec_env
     from sb3_rirl.experiments import evaluation, zoo
-    from sb3_rirl.experiments.report import t_quantile_975
+    from sb3_rirl.experiments.report import mean_interval
     from sb3_rirl.rirl import RIRL
 
     zoo.register()
@@ -135,12 +135,12 @@ def main() -> None:
 
             def cell(key: str, scale: float = 1.0, rows=mine) -> str:
                 v = np.array([_number(r.get(key)) for r in rows]) * scale
-                half = t_quantile_975(len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v)) if len(v) > 1 else 0.0
                 if np.isnan(v).all():
                     return "-"
+                mean, half = mean_interval(v)
                 mean_digits, seed_digits = (3, 3) if key == "demo_nll" else (1, 0)
                 per_seed = " / ".join(f"{x:.{seed_digits}f}" for x in v)
-                return f"{v.mean():.{mean_digits}f} ± {half:.{mean_digits}f} ({per_seed})"
+                return f"{mean:.{mean_digits}f} ± {half:.{mean_digits}f} ({per_seed})"
 
             print(
                 f"| {expert} | {mode} | {len(mine)} | {cell('full_scan_rate', 100)} | {cell('mean_unscanned_pct')} "

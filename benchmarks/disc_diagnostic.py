@@ -148,10 +148,10 @@ def _mean_ci(values: list[float]) -> str:
         return "n/a"
     if arr.size == 1:
         return f"{arr[0]:.2f}"
-    from sb3_rirl.experiments.compare import t_quantile_975
+    from sb3_rirl.experiments.report import mean_interval
 
-    half = t_quantile_975(arr.size - 1) * arr.std(ddof=1) / np.sqrt(arr.size)
-    return f"{arr.mean():.2f} ± {half:.2f}"
+    mean, half = mean_interval(arr)
+    return f"{mean:.2f} ± {half:.2f}"
 
 
 def report(out: Path, bins: list[dict[str, Any]], runs: list[dict[str, Any]], env_id: str) -> None:
