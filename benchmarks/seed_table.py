@@ -3,7 +3,8 @@ each method's difference from ``--reference`` with Welch's 95 % interval.
 
 Each ``LABEL=FOLDER:ALGO`` adds the seeds of ``ALGO`` in a compare folder to ``LABEL`` (repeat a label to
 pool the seeds of several folders). A seed's value is read from the folder's ``evaluation.csv`` (its final
-test; ``--metric finished`` is the full-scan %, any other numeric column its mean over the test episodes),
+test; ``--metric finished`` is the full-scan %, any other numeric column its mean over the test episodes;
+``ALGO@best``: the test of its best models on validation, ``evaluation_best.csv`` of ``--best-episodes``),
 or, with ``--metric train_finished``, from its Monitor file(s): the % of the training episodes that ended
 in ``(--from, --to]`` env steps before ``--limit`` steps (on the store an episode ends early only by scanning
 every tag).
@@ -30,10 +31,14 @@ TRAIN_FINISHED = "train_finished"
 
 
 def final_test_values(folder: Path, algo: str, metric: str) -> dict[tuple[str, int], float]:
-    """``{(mode, seed): value}`` of ``algo``'s final tests in ``folder``'s ``evaluation.csv``."""
-    path = folder / "evaluation.csv"
+    """``{(mode, seed): value}`` of ``algo``'s final tests in ``folder``'s ``evaluation.csv`` (``algo@best``:
+    of its best models on validation, in ``evaluation_best.csv``)."""
+    algo, best, _ = algo.partition("@best")
+    name = report.BEST_EVALUATION if best else "evaluation.csv"
+    path = folder / name
     if not path.is_file():
-        raise SystemExit(f"{path}: no evaluation.csv (is the comparison finished?)")
+        hint = "was it run with --best-episodes?" if best else "is the comparison finished?"
+        raise SystemExit(f"{path}: no {name} ({hint})")
     per: dict[tuple[str, int], list[float]] = defaultdict(list)
     with open(path, newline="") as f:
         for row in csv.DictReader(f):

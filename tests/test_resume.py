@@ -70,7 +70,7 @@ def _monitor(path: Path) -> tuple[list[str], list[dict[str, str]]]:
 
 # ------------------------------------------------------------------------------------------ rirl compare
 COMPARE = ["compare", "--env", "CartPole-v1", "--algos", "ppo", "--seed-list", "0", "--timesteps", "8192",
-           "--eval-episodes", "2", "--jobs", "1", "-q", "--eval-freq", "2048", "--curve-episodes", "2",
+           "--eval-episodes", "2", "--jobs", "1", "-q", "--eval-freq", "2048", "--curve-episodes", "2", "--best-episodes", "2",
            "-params", "n_envs:1", "n_steps:64", "batch_size:64", "n_epochs:1", "policy_kwargs:dict(net_arch=[8])"]  # fmt: skip
 
 
@@ -109,6 +109,17 @@ def test_compare_killed_after_a_checkpoint_continues_as_if_never_stopped(tmp_pat
     assert _rows(run / "train_episodes.csv", columns) == _rows(ref_run / "train_episodes.csv", columns)
     curve = ("timesteps", "mode", "mean_return", "full_scan_rate")
     assert _rows(run / "curve.csv", curve) == _rows(ref_run / "curve.csv", curve)
+    # the best models on validation: the same points, models and final tests as without the kill
+    best = run / "best"
+    assert _rows(best / "validation_curve.csv", curve) == _rows(
+        ref_run / "best" / "validation_curve.csv", curve
+    )
+    assert evaluation.read_best(best) == evaluation.read_best(ref_run / "best")
+    assert {p.name for p in best.iterdir() if p.is_dir()} == {
+        b["dir"] for b in evaluation.read_best(best).values()
+    }
+    test = ("mode", "episode", "episode_return")
+    assert _rows(out / report.BEST_EVALUATION, test) == _rows(reference / report.BEST_EVALUATION, test)
     headers, episodes = _monitor(zoo_run / "0.monitor.csv")
     assert len(headers) == 1 and len(episodes) == len(_rows(ref_run / "train_episodes.csv", columns))
     resumed, _ = evaluation.load_model(run, "CartPole-v1", "ppo")

@@ -82,6 +82,10 @@ def test_table_pools_folders_per_label_and_compares_with_the_reference(tmp_path,
     assert "| IADRL | 0, 1, 2 | 16.7 ± " in out
     seed_table("--metric", "steps", "--runs", f"R={a}:rirl")
     assert "| R | 0, 1 | 15.0 ± 0.0 (15.0 / 15.0) |" in capsys.readouterr().out
+    (a / report.BEST_EVALUATION).write_text((c / "evaluation.csv").read_text().replace("iadrl", "rirl"))
+    seed_table("--reference", "final", "--runs", f"final={a}:rirl", f"best={a}:rirl@best")
+    out = capsys.readouterr().out  # @best reads the best models' test: here c's values
+    assert "| best | 0, 1, 2 | 16.7 ± " in out and "| final | 0, 1 | 75.0 ± " in out
 
 
 def test_training_finish_rate_counts_the_episodes_ending_in_the_window(tmp_path, seed_table, capsys):
@@ -103,5 +107,7 @@ def test_bad_runs_are_named(tmp_path, seed_table):
         seed_table("--runs", f"R={a}:iadrl")
     with pytest.raises(SystemExit, match="no evaluation.csv"):
         seed_table("--runs", f"R={tmp_path}:rirl")
+    with pytest.raises(SystemExit, match="was it run with --best-episodes"):
+        seed_table("--runs", f"R={a}:rirl@best")
     with pytest.raises(SystemExit, match="has no column 'nope'"):
         seed_table("--metric", "nope", "--runs", f"R={a}:rirl")

@@ -168,6 +168,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--curve-episodes", type=POSITIVE, default=20, help="test episodes per curve point and mode"
     )
     cp.add_argument(
+        "--best-episodes",
+        type=int_at_least(0),
+        default=0,
+        help="with --eval-freq: at each curve point keep each mode's best model so far, picked on N "
+        "validation episodes (not the test ones), and test it too: evaluation_best.csv (0: off)",
+    )
+    cp.add_argument(
         "--checkpoint-freq",
         type=int_at_least(0),
         default=CHECKPOINT_FREQ,
@@ -312,6 +319,7 @@ def _compare(args: argparse.Namespace) -> int:
         env_kwargs=args.env_kwargs,
         eval_freq=args.eval_freq,
         curve_episodes=args.curve_episodes,
+        best_episodes=args.best_episodes,
         checkpoint_freq=args.checkpoint_freq,
         backend=args.backend,
         address=args.address,

@@ -48,6 +48,7 @@ from sb3_rirl.algos import ALGOS
 from sb3_rirl.experiments import checkpoints, evaluation, zoo
 from sb3_rirl.experiments.agents import source_commit
 from sb3_rirl.experiments.report import (
+    BEST_EVALUATION,
     CDF_METRICS,
     CURVE_FIGURE,
     FIGURES,
@@ -57,7 +58,10 @@ from sb3_rirl.experiments.report import (
 )
 
 CURVE = "curve.csv"  # a run's learning curve; OUT/curves.csv merges them
-MERGED = ("training.csv", "evaluation.csv", "runs.csv", "curves.csv")  # merged from the runs by collect()
+BEST_DIR = "best"  # a run's best models on validation (--best-episodes)
+BEST_EPISODES = "eval_episodes_best.csv"  # their final test; OUT/evaluation_best.csv merges them
+#: merged from the runs by collect()
+MERGED = ("training.csv", "evaluation.csv", "runs.csv", "curves.csv", BEST_EVALUATION)
 
 
 @dataclass(frozen=True)
@@ -78,6 +82,9 @@ class RunSpec:
     env_kwargs: dict[str, Any] = field(default_factory=dict)  # for training and testing (e.g. horizon)
     eval_freq: int = 0  # > 0: a learning-curve point every eval_freq env steps (curve.csv)
     curve_episodes: int = 20  # test episodes per curve point and mode
+    best_episodes: int = (
+        0  # > 0: at each curve point, keep the best model per mode on this many validation episodes
+    )
 
     @property
     def name(self) -> str:
@@ -94,6 +101,8 @@ class RunSpec:
             del d["env_kwargs"]
         if not self.eval_freq:  # likewise for runs without a learning curve
             del d["eval_freq"], d["curve_episodes"]
+        if not self.best_episodes:  # and without best-model selection
+            del d["best_episodes"]
         return d
 
 
@@ -260,6 +269,19 @@ def train_and_evaluate(
                     folder / CURVE,
                 )  # fmt: skip
             )
+        if spec.best_episodes:
+            manager.callbacks.append(
+                evaluation.BestModelCallback(
+                    spec.env_id,
+                    spec.eval_freq,
+                    spec.best_episodes,
+                    folder / BEST_DIR,
+                    evaluation.VALIDATION_SEED,
+                    spec.eval_modes,
+                    spec.n_eval_envs,
+                    dict(spec.env_kwargs) or None,
+                )  # fmt: skip
+            )
         manager.learn(model)  # rl-zoo3 swallows KeyboardInterrupt here ...
         manager.save_trained_model(model)
     if model.num_timesteps < spec.timesteps:  # ... so an interrupted run must not be marked done
@@ -308,11 +330,43 @@ def evaluate_run(
     wall = float(trained["wall_time_s"])
     timesteps = int(trained.get("timesteps", model.num_timesteps))
     info = {"spec": spec.fingerprint(), "wall_time_s": wall, "timesteps": timesteps, "summary": summaries}
+    if spec.best_episodes:
+        info["best"] = evaluate_best(spec, folder)
     _write_json(folder / "summary.json", info)
     if not (folder / "trained.json").is_file():  # a run from before trained.json: keep its training record
         _write_json(folder / "trained.json", {**trained, "timesteps": timesteps})
     _write_json(folder / "done.json", {"spec": spec.fingerprint(), "wall_time_s": wall})
     return info
+
+
+def evaluate_best(spec: RunSpec, folder: Path) -> dict[str, Any]:
+    """The final test of each mode's best model on validation (``BestModelCallback``), in that mode only:
+    writes ``eval_episodes_best.csv``; returns ``{mode: summary}`` with the model's ``timesteps`` and
+    validation ``score``."""
+    best = evaluation.read_best(folder / BEST_DIR)
+    missing = [m for m in spec.eval_modes if m not in best]
+    if missing:
+        raise FileNotFoundError(
+            f"{spec.name}: no best model on validation for {', '.join(missing)} in {folder / BEST_DIR}"
+        )
+    episodes: list[evaluation.EpisodeMetrics] = []
+    summaries: dict[str, Any] = {}
+    for mode in spec.eval_modes:
+        model, normalize = evaluation.load_model(
+            folder / BEST_DIR / best[mode]["dir"], spec.env_id, spec.algo
+        )
+        run, summary = evaluation.evaluate(
+            model, spec.env_id, spec.eval_episodes, spec.eval_seed, modes=(mode,), n_envs=spec.n_eval_envs,
+            env_kwargs=dict(spec.env_kwargs) or None, normalize_obs=normalize, with_expert=False,
+        )  # fmt: skip
+        episodes.extend(run)
+        summaries[mode] = {
+            **summary[mode],
+            "timesteps": best[mode]["timesteps"],
+            "score": best[mode]["score"],
+        }
+    evaluation.write_episodes_csv(folder / BEST_EPISODES, episodes)
+    return summaries
 
 
 def _write_rows(path: Path, rows: Sequence[dict[str, Any]], fields: Sequence[str] | None = None) -> None:
@@ -339,11 +393,14 @@ def make_specs(
     env_kwargs: dict[str, Any] | None = None,
     eval_freq: int = 0,
     curve_episodes: int = 20,
+    best_episodes: int = 0,
 ) -> list[RunSpec]:
     """One spec per (algorithm, seed); checks algorithms, env id and YAML before anything trains.
 
     ``seeds``: a count (seeds 0..n-1) or explicit seeds. ``timesteps=None``: each file's ``n_timesteps``
-    (only fair if they agree, as in our packaged files).
+    (only fair if they agree, as in our packaged files). ``best_episodes > 0`` (with ``eval_freq``): at each
+    curve point each mode's best model so far is kept, picked on that many validation episodes (seeds from
+    :data:`~sb3_rirl.experiments.evaluation.VALIDATION_SEED`), and gets its own final test.
     """
     zoo.register_envs()
     import gymnasium as gym
@@ -360,6 +417,20 @@ def make_specs(
         raise ValueError(f"eval_freq must be an integer >= 0 (0: no learning curve), got {eval_freq!r}")
     if isinstance(curve_episodes, bool) or not isinstance(curve_episodes, int) or curve_episodes < 1:
         raise ValueError(f"curve_episodes must be a positive integer, got {curve_episodes!r}")
+    if isinstance(best_episodes, bool) or not isinstance(best_episodes, int) or best_episodes < 0:
+        raise ValueError(
+            f"best_episodes must be an integer >= 0 (0: no best-model selection), got {best_episodes!r}"
+        )
+    if best_episodes and not eval_freq:
+        raise ValueError("best_episodes needs eval_freq > 0: the best models are picked at the curve points")
+    validation = range(evaluation.VALIDATION_SEED, evaluation.VALIDATION_SEED + best_episodes)
+    tested = range(eval_seed, eval_seed + max(eval_episodes, curve_episodes if eval_freq else 0))
+    if best_episodes and validation.start < tested.stop and tested.start < validation.stop:
+        raise ValueError(
+            f"the test episodes (seeds {tested.start}..{tested.stop - 1}) overlap the validation episodes "
+            f"(seeds {validation.start}..{validation.stop - 1}): a model picked on them would be tested on them; "
+            "choose another eval_seed"
+        )
     seed_list = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
     if not seed_list:
         raise ValueError("no seeds")
@@ -404,6 +475,7 @@ def make_specs(
                     dict(env_kwargs or {}),
                     int(eval_freq),
                     int(curve_episodes),
+                    int(best_episodes),
                 )
             )
     return specs
@@ -657,6 +729,7 @@ def collect(out: str | os.PathLike, specs: Sequence[RunSpec]) -> None:
     test: list[dict[str, Any]] = []
     runs: list[dict[str, Any]] = []
     curves: list[dict[str, Any]] = []
+    best: list[dict[str, Any]] = []
     for spec in specs:
         folder = run_dir(out, spec)
         for row in (
@@ -670,6 +743,14 @@ def collect(out: str | os.PathLike, specs: Sequence[RunSpec]) -> None:
         if expert:
             episodes = evaluation.add_expert_reference(episodes, expert)
         test.extend({"algo": spec.algo, "train_seed": spec.seed, **e.row()} for e in episodes)
+        if spec.best_episodes:
+            best_episodes = [
+                evaluation.EpisodeMetrics.from_row(r)
+                for r in evaluation.read_episodes_csv(folder / BEST_EPISODES)
+            ]
+            if expert:
+                best_episodes = evaluation.add_expert_reference(best_episodes, expert)
+            best.extend({"algo": spec.algo, "train_seed": spec.seed, **e.row()} for e in best_episodes)
         if (folder / CURVE).is_file():
             curves.extend(
                 {"algo": spec.algo, "train_seed": spec.seed, **r} for r in read_rows(folder / CURVE)
@@ -693,6 +774,8 @@ def collect(out: str | os.PathLike, specs: Sequence[RunSpec]) -> None:
     _write_rows(out / "runs.csv", runs, ["algo", "train_seed", "timesteps", "wall_time_s"])
     if curves:
         _write_rows(out / "curves.csv", curves, ["algo", "train_seed", *evaluation.CURVE_FIELDS])
+    if best:
+        evaluation.write_episode_rows(out / BEST_EVALUATION, best, ("algo", "train_seed"))
 
 
 def compare(

@@ -27,6 +27,7 @@ import dataclasses
 import json
 import math
 import os
+import shutil
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -699,7 +700,8 @@ class EvaluationCurveCallback(BaseCallback):
         self.rows: list[dict[str, Any]] = []
         self._next = eval_freq
 
-    def _evaluate(self) -> None:
+    def _evaluate(self) -> list[dict[str, Any]]:
+        """One point: evaluate, keep and write its rows (one per mode), and return them."""
         from sb3_rirl.common.seeding import global_rng_preserved
 
         vec_normalize = self.model.get_vec_normalize_env()
@@ -725,6 +727,7 @@ class EvaluationCurveCallback(BaseCallback):
                 if new:
                     writer.writeheader()
                 writer.writerows(rows)
+        return rows
 
     def checkpoint_state(self) -> dict[str, Any]:
         """What a resumed run needs (:class:`~sb3_rirl.experiments.checkpoints.ResumableCheckpoint`): the points so
@@ -751,3 +754,96 @@ class EvaluationCurveCallback(BaseCallback):
     def _on_training_end(self) -> None:
         if not self.rows or self.rows[-1]["timesteps"] < self.num_timesteps:
             self._evaluate()
+
+
+#: first seed of the validation episodes on which ``rirl compare --best-episodes`` picks its best models,
+#: far from the test episodes (``--eval-seed``, 10,000 by default) and from the training envs' seeds
+VALIDATION_SEED = 1_000_000
+BEST_FILE = "best.json"
+
+
+def selection_score(row: dict[str, Any]) -> list[float]:
+    """How a best model is picked at a curve point: its full-scan (success) rate, ties broken by mean return."""
+    return [float(row["full_scan_rate"]), float(row["mean_return"])]
+
+
+def read_best(folder: str | os.PathLike) -> dict[str, dict[str, Any]]:
+    """``{mode: {"timesteps", "score", "dir"}}`` of the best models a :class:`BestModelCallback` kept in
+    ``folder`` (``{}`` if none)."""
+    path = Path(folder) / BEST_FILE
+    return json.loads(path.read_text()) if path.is_file() else {}
+
+
+class BestModelCallback(EvaluationCurveCallback):
+    """Keeps, per mode, the best model seen at the curve points, picked on validation episodes (seeds
+    ``seed .. seed + n_episodes - 1``: keep them apart from the test seeds) by :func:`selection_score`.
+
+    SB3's ``EvalCallback(best_model_save_path=...)`` does this for one mode, on episodes that change from one
+    evaluation to the next, by mean return; here every point faces the same episodes, each mode keeps its
+    own best, and the files survive a resume. The points go to ``folder/validation_curve.csv``; each best
+    is ``folder/<mode>_<timesteps>/model.zip`` (with ``vecnormalize.pkl`` when the run normalises) and
+    ``folder/best.json`` names the current ones. A later point replaces a best only if it scores higher.
+    """
+
+    def __init__(
+        self,
+        env_id: str,
+        eval_freq: int,
+        n_episodes: int,
+        folder: str | os.PathLike,
+        seed: int = VALIDATION_SEED,
+        modes: Sequence[str] = MODES,
+        n_envs: int = 8,
+        env_kwargs: dict[str, Any] | None = None,
+    ) -> None:
+        self.folder = Path(folder)
+        super().__init__(
+            env_id, eval_freq, n_episodes, seed, modes, n_envs, env_kwargs, self.folder / "validation_curve.csv"
+        )  # fmt: skip
+        self.best: dict[str, dict[str, Any]] = {}
+        self._checkpointed: dict[str, dict[str, Any]] = {}  # the bests the latest checkpoint names
+
+    def _on_training_start(self) -> None:
+        self.folder.mkdir(parents=True, exist_ok=True)
+
+    def _evaluate(self) -> list[dict[str, Any]]:
+        rows = super()._evaluate()
+        for row in rows:
+            mode, score = row["mode"], selection_score(row)
+            if mode in self.best and score <= self.best[mode]["score"]:
+                continue
+            name = f"{mode}_{row['timesteps']}"
+            (self.folder / name).mkdir(parents=True, exist_ok=True)
+            self.model.save(self.folder / name / "model.zip")
+            vec_normalize = self.model.get_vec_normalize_env()
+            if vec_normalize is not None:
+                vec_normalize.save(str(self.folder / name / "vecnormalize.pkl"))
+            self.best[mode] = {"timesteps": int(row["timesteps"]), "score": score, "dir": name}
+            self._write()
+        self._prune()
+        return rows
+
+    def _write(self) -> None:
+        tmp = self.folder / (BEST_FILE + ".tmp")
+        tmp.write_text(json.dumps(self.best, indent=2) + "\n")
+        os.replace(tmp, self.folder / BEST_FILE)
+
+    def _prune(self) -> None:
+        """Remove the saved models that neither the current bests nor the latest checkpoint's name."""
+        keep = {b["dir"] for b in (*self.best.values(), *self._checkpointed.values())}
+        for path in self.folder.iterdir():
+            mode, _, steps = path.name.rpartition("_")
+            if path.is_dir() and mode in MODES and steps.isdigit() and path.name not in keep:
+                shutil.rmtree(path)
+
+    def checkpoint_state(self) -> dict[str, Any]:
+        self._checkpointed = {m: dict(b) for m, b in self.best.items()}
+        return {**super().checkpoint_state(), "best": {m: dict(b) for m, b in self.best.items()}}
+
+    def restore_checkpoint_state(self, state: dict[str, Any]) -> None:
+        super().restore_checkpoint_state(state)
+        self.best = {m: dict(b) for m, b in state["best"].items()}
+        self._checkpointed = {m: dict(b) for m, b in self.best.items()}
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self._write()
+        self._prune()  # the bests saved after the checkpoint: that training is redone

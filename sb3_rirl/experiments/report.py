@@ -21,6 +21,7 @@ from sb3_rirl.experiments import evaluation
 
 FIGURES = ("fig6_training_reward.png", "fig7_training_steps.png", "fig8_unscanned_cdf.png")
 TABLE = "results.md"
+BEST_EVALUATION = "evaluation_best.csv"  # rirl compare --best-episodes: the final test of the best models
 CURVE_FIGURE = "fig_curves.png"
 # Fig 8 candidates, first with data wins: (evaluation.csv column, file, x label, title); the store's first
 CDF_METRICS = (
@@ -147,8 +148,18 @@ def plot(out: str | os.PathLike) -> dict[str, Path]:
     if (out / "curves.csv").is_file():
         curves = read_rows(out / "curves.csv")
         paths[CURVE_FIGURE] = curve_figure(plt, curves, out / CURVE_FIGURE, title)
+    if (out / BEST_EVALUATION).is_file():  # rirl compare --best-episodes: the best models' rows, labelled
+        best = read_rows(out / BEST_EVALUATION)
+        picked = {r["algo"] for r in best}
+        test = test + [{**r, "algo": best_label(r["algo"])} for r in best]
+        runs = runs + [{**r, "algo": best_label(r["algo"])} for r in runs if r["algo"] in picked]
     paths[TABLE] = write_table(out, test, runs, title)
     return paths
+
+
+def best_label(algo: str) -> str:
+    """The table's name for ``algo``'s best models on validation (``rirl compare --best-episodes``)."""
+    return f"{algo} (best on validation)"
 
 
 # Student t 0.975 quantiles for 1..30 degrees of freedom (beyond: the normal's 1.960)
