@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_rirl.experiments import evaluation, report
+from sb3_rirl.experiments import callbacks, evaluation, report
 
 
 def read_curves(folder: Path, algo: str | None, unfinished: bool = False) -> list[dict[str, Any]]:
@@ -96,7 +96,7 @@ def main() -> None:
 
     report.curve_figure(plt, rows, out / "curves.png", args.title, args.metric)
     with open(out / "curves.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=["algo", "train_seed", *evaluation.CURVE_FIELDS])
+        writer = csv.DictWriter(f, fieldnames=["algo", "train_seed", *callbacks.CURVE_FIELDS])
         writer.writeheader()
         writer.writerows({k: r.get(k, "") for k in writer.fieldnames} for r in rows)
 

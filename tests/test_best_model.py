@@ -9,13 +9,13 @@ import pytest
 import torch as th
 from test_curves import ENV, _model
 
-from sb3_rirl.experiments import cli, compare, evaluation, report
+from sb3_rirl.experiments import callbacks, cli, compare, evaluation, report
 
 SHORT = {"max_episode_steps": 30}
 
 
 def _callback(folder, eval_freq=40):
-    return evaluation.BestModelCallback(ENV, eval_freq, 3, folder, seed=7, env_kwargs=SHORT)
+    return callbacks.BestModelCallback(ENV, eval_freq, 3, folder, seed=7, env_kwargs=SHORT)
 
 
 def _saved_dirs(folder):
@@ -29,24 +29,24 @@ def test_best_models_are_the_best_points_on_validation_and_leave_training_unchan
     a, b = trained.policy.state_dict(), plain.policy.state_dict()
     assert all(th.equal(a[k], b[k]) for k in a)  # evaluating and saving draw nothing from training's streams
     rows = list(csv.DictReader(open(tmp_path / "best" / "validation_curve.csv")))
-    best = evaluation.read_best(tmp_path / "best")
+    best = callbacks.read_best(tmp_path / "best")
     assert set(best) == set(evaluation.MODES)
     for mode in evaluation.MODES:
         points = [r for r in rows if r["mode"] == mode]
-        scores = [evaluation.selection_score(r) for r in points]
+        scores = [callbacks.selection_score(r) for r in points]
         first_best = points[scores.index(max(scores))]  # a later tie does not replace a best
         assert best[mode]["timesteps"] == int(first_best["timesteps"]) and best[mode]["score"] == max(scores)
         # the saved model is the model of that point: it scores the same on the validation episodes
         model, _ = evaluation.load_model(tmp_path / "best" / best[mode]["dir"], ENV, "ppo_lstm")
         _, summary = evaluation.evaluate(model, ENV, 3, 7, modes=(mode,), with_expert=False, env_kwargs=SHORT)
-        assert evaluation.selection_score(summary[mode]) == best[mode]["score"]
+        assert callbacks.selection_score(summary[mode]) == best[mode]["score"]
     # only the current bests stay on disk
     assert _saved_dirs(tmp_path / "best") == {b["dir"] for b in best.values()}
 
 
 def test_restoring_a_checkpoint_drops_the_bests_saved_after_it(tmp_path, monkeypatch):
     # every later point scores higher, so bests are saved after the checkpoint whatever the tiny model learns
-    monkeypatch.setattr(evaluation, "selection_score", lambda row: [float(row["timesteps"])])
+    monkeypatch.setattr(callbacks, "selection_score", lambda row: [float(row["timesteps"])])
     folder = tmp_path / "best"
     callback = _callback(folder, eval_freq=20)
     model = _model()
@@ -59,7 +59,7 @@ def test_restoring_a_checkpoint_drops_the_bests_saved_after_it(tmp_path, monkeyp
     assert {b["dir"] for b in at_checkpoint.values()} <= later  # the checkpoint's bests were kept meanwhile
     resumed = _callback(folder, eval_freq=20)
     resumed.restore_checkpoint_state(state)
-    assert evaluation.read_best(folder) == at_checkpoint
+    assert callbacks.read_best(folder) == at_checkpoint
     assert _saved_dirs(folder) == {b["dir"] for b in at_checkpoint.values()}
     assert max(int(r["timesteps"]) for r in csv.DictReader(open(folder / "validation_curve.csv"))) <= 64
 
@@ -72,7 +72,7 @@ def test_compare_tests_the_best_models_beside_the_final_ones(tmp_path):
     assert cli.main(args) == 0
     run = compare.run_dir(out, compare.make_specs(ENV, ["ppo_lstm"], 1, 512)[0])
     summary = json.loads((run / "summary.json").read_text())
-    best = evaluation.read_best(run / compare.BEST_DIR)
+    best = callbacks.read_best(run / compare.BEST_DIR)
     for mode in evaluation.MODES:
         assert summary["best"][mode]["timesteps"] == best[mode]["timesteps"] in (128, 256, 384, 512)
         assert summary["best"][mode]["n_episodes"] == 3
@@ -99,7 +99,7 @@ def test_compare_tests_the_best_models_beside_the_final_ones(tmp_path):
             {
                 "best_episodes": 5,
                 "eval_freq": 10,
-                "eval_seed": evaluation.VALIDATION_SEED - 2,
+                "eval_seed": callbacks.VALIDATION_SEED - 2,
                 "eval_episodes": 4,
             },
             "overlap the validation episodes",

@@ -11,7 +11,7 @@ from adversarial_fixtures import TINY_POLICY
 from sb3_contrib import RecurrentPPO
 from stable_baselines3.common.env_util import make_vec_env
 
-from sb3_rirl.experiments import cli, compare, evaluation, report
+from sb3_rirl.experiments import callbacks, cli, compare, evaluation, report
 
 ENV = "CartPoleNoVel-v1"
 
@@ -25,7 +25,7 @@ def _model():
 
 def test_curve_points_on_schedule_and_training_unchanged(tmp_path):
     path = tmp_path / "curve.csv"
-    callback = evaluation.EvaluationCurveCallback(ENV, eval_freq=40, n_episodes=3, seed=5, path=path,
+    callback = callbacks.EvaluationCurveCallback(ENV, eval_freq=40, n_episodes=3, seed=5, path=path,
                                                   env_kwargs={"max_episode_steps": 30})  # fmt: skip
     with_curve = _model().learn(128, callback=callback)
     plain = _model().learn(128)
@@ -42,7 +42,7 @@ def test_curve_points_on_schedule_and_training_unchanged(tmp_path):
 
 def test_curve_points_are_the_evaluation_of_the_model_at_that_point():
     model = _model()
-    callback = evaluation.EvaluationCurveCallback(ENV, eval_freq=1000, n_episodes=4, seed=9,
+    callback = callbacks.EvaluationCurveCallback(ENV, eval_freq=1000, n_episodes=4, seed=9,
                                                   env_kwargs={"max_episode_steps": 30})  # fmt: skip
     model.learn(64, callback=callback)  # only the end-of-training point
     _, summaries = evaluation.evaluate(
@@ -56,7 +56,7 @@ def test_curve_points_are_the_evaluation_of_the_model_at_that_point():
 @pytest.mark.parametrize("kwargs", [{"eval_freq": 0}, {"eval_freq": 10, "n_episodes": 0}])
 def test_curve_callback_rejects_bad_settings(kwargs):
     with pytest.raises(ValueError, match="must be a positive integer"):
-        evaluation.EvaluationCurveCallback(ENV, **kwargs)
+        callbacks.EvaluationCurveCallback(ENV, **kwargs)
 
 
 def test_curve_summary_mean_and_t_interval_against_hand_values():

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from sb3_rirl import train
-from sb3_rirl.experiments import checkpoints, cli, evaluation, report, zoo
+from sb3_rirl.experiments import callbacks, checkpoints, cli, evaluation, report, zoo
 
 
 def _kill_after_checkpoint(command: list[str], run_folder, at_least: int, cwd: Path | None = None) -> dict:
@@ -114,9 +114,9 @@ def test_compare_killed_after_a_checkpoint_continues_as_if_never_stopped(tmp_pat
     assert _rows(best / "validation_curve.csv", curve) == _rows(
         ref_run / "best" / "validation_curve.csv", curve
     )
-    assert evaluation.read_best(best) == evaluation.read_best(ref_run / "best")
+    assert callbacks.read_best(best) == callbacks.read_best(ref_run / "best")
     assert {p.name for p in best.iterdir() if p.is_dir()} == {
-        b["dir"] for b in evaluation.read_best(best).values()
+        b["dir"] for b in callbacks.read_best(best).values()
     }
     test = ("mode", "episode", "episode_return")
     assert _rows(out / report.BEST_EVALUATION, test) == _rows(reference / report.BEST_EVALUATION, test)

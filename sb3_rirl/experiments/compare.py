@@ -45,7 +45,7 @@ from pathlib import Path
 from typing import Any
 
 from sb3_rirl.algos import ALGOS
-from sb3_rirl.experiments import checkpoints, evaluation, zoo
+from sb3_rirl.experiments import callbacks, checkpoints, evaluation, zoo
 from sb3_rirl.experiments.agents import source_commit
 from sb3_rirl.experiments.report import (
     BEST_EVALUATION,
@@ -258,7 +258,7 @@ def train_and_evaluate(
         model, _ = results
         if spec.eval_freq:
             manager.callbacks.append(
-                evaluation.EvaluationCurveCallback(
+                callbacks.EvaluationCurveCallback(
                     spec.env_id,
                     spec.eval_freq,
                     spec.curve_episodes,
@@ -271,12 +271,12 @@ def train_and_evaluate(
             )
         if spec.best_episodes:
             manager.callbacks.append(
-                evaluation.BestModelCallback(
+                callbacks.BestModelCallback(
                     spec.env_id,
                     spec.eval_freq,
                     spec.best_episodes,
                     folder / BEST_DIR,
-                    evaluation.VALIDATION_SEED,
+                    callbacks.VALIDATION_SEED,
                     spec.eval_modes,
                     spec.n_eval_envs,
                     dict(spec.env_kwargs) or None,
@@ -343,7 +343,7 @@ def evaluate_best(spec: RunSpec, folder: Path) -> dict[str, Any]:
     """The final test of each mode's best model on validation (``BestModelCallback``), in that mode only:
     writes ``eval_episodes_best.csv``; returns ``{mode: summary}`` with the model's ``timesteps`` and
     validation ``score``."""
-    best = evaluation.read_best(folder / BEST_DIR)
+    best = callbacks.read_best(folder / BEST_DIR)
     missing = [m for m in spec.eval_modes if m not in best]
     if missing:
         raise FileNotFoundError(
@@ -400,7 +400,7 @@ def make_specs(
     ``seeds``: a count (seeds 0..n-1) or explicit seeds. ``timesteps=None``: each file's ``n_timesteps``
     (only fair if they agree, as in our packaged files). ``best_episodes > 0`` (with ``eval_freq``): at each
     curve point each mode's best model so far is kept, picked on that many validation episodes (seeds from
-    :data:`~sb3_rirl.experiments.evaluation.VALIDATION_SEED`), and gets its own final test.
+    :data:`~sb3_rirl.experiments.callbacks.VALIDATION_SEED`), and gets its own final test.
     """
     zoo.register_envs()
     import gymnasium as gym
@@ -423,7 +423,7 @@ def make_specs(
         )
     if best_episodes and not eval_freq:
         raise ValueError("best_episodes needs eval_freq > 0: the best models are picked at the curve points")
-    validation = range(evaluation.VALIDATION_SEED, evaluation.VALIDATION_SEED + best_episodes)
+    validation = range(callbacks.VALIDATION_SEED, callbacks.VALIDATION_SEED + best_episodes)
     tested = range(eval_seed, eval_seed + max(eval_episodes, curve_episodes if eval_freq else 0))
     if best_episodes and validation.start < tested.stop and tested.start < validation.stop:
         raise ValueError(
@@ -773,7 +773,7 @@ def collect(out: str | os.PathLike, specs: Sequence[RunSpec]) -> None:
     evaluation.write_episode_rows(out / "evaluation.csv", test, ("algo", "train_seed"))
     _write_rows(out / "runs.csv", runs, ["algo", "train_seed", "timesteps", "wall_time_s"])
     if curves:
-        _write_rows(out / "curves.csv", curves, ["algo", "train_seed", *evaluation.CURVE_FIELDS])
+        _write_rows(out / "curves.csv", curves, ["algo", "train_seed", *callbacks.CURVE_FIELDS])
     if best:
         evaluation.write_episode_rows(out / BEST_EVALUATION, best, ("algo", "train_seed"))
 
