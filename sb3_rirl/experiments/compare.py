@@ -720,6 +720,16 @@ def expert_reference(
     return episodes
 
 
+def _tested_rows(
+    path: Path, spec: RunSpec, expert: Sequence[evaluation.EpisodeMetrics]
+) -> list[dict[str, Any]]:
+    """A run's test episodes as merged rows, with the expert's steps on the same seeds (if any)."""
+    episodes = [evaluation.EpisodeMetrics.from_row(r) for r in evaluation.read_episodes_csv(path)]
+    if expert:
+        episodes = evaluation.add_expert_reference(episodes, expert)
+    return [{"algo": spec.algo, "train_seed": spec.seed, **e.row()} for e in episodes]
+
+
 def collect(out: str | os.PathLike, specs: Sequence[RunSpec]) -> None:
     """Merge the runs' files into OUT/training.csv, evaluation.csv and runs.csv (expert rows included)."""
     out = Path(out)
@@ -736,21 +746,9 @@ def collect(out: str | os.PathLike, specs: Sequence[RunSpec]) -> None:
             read_rows(folder / "train_episodes.csv") if (folder / "train_episodes.csv").stat().st_size else []
         ):
             training.append({"algo": spec.algo, "train_seed": spec.seed, **row})
-        episodes = [
-            evaluation.EpisodeMetrics.from_row(r)
-            for r in evaluation.read_episodes_csv(folder / "eval_episodes.csv")
-        ]
-        if expert:
-            episodes = evaluation.add_expert_reference(episodes, expert)
-        test.extend({"algo": spec.algo, "train_seed": spec.seed, **e.row()} for e in episodes)
+        test.extend(_tested_rows(folder / "eval_episodes.csv", spec, expert))
         if spec.best_episodes:
-            best_episodes = [
-                evaluation.EpisodeMetrics.from_row(r)
-                for r in evaluation.read_episodes_csv(folder / BEST_EPISODES)
-            ]
-            if expert:
-                best_episodes = evaluation.add_expert_reference(best_episodes, expert)
-            best.extend({"algo": spec.algo, "train_seed": spec.seed, **e.row()} for e in best_episodes)
+            best.extend(_tested_rows(folder / BEST_EPISODES, spec, expert))
         if (folder / CURVE).is_file():
             curves.extend(
                 {"algo": spec.algo, "train_seed": spec.seed, **r} for r in read_rows(folder / CURVE)
