@@ -69,6 +69,7 @@ from sb3_rirl.demos.windows import Windows, sample_windows
 from sb3_rirl.networks.discriminator import (
     Discriminator,
     LSTMState,
+    MlpDiscriminator,
     RecurrentDiscriminator,
     check_discriminator_spaces,
 )
@@ -76,6 +77,7 @@ from sb3_rirl.networks.discriminator import (
 __all__ = [
     "REWARD_FORMS",
     "CONTEXTS",
+    "DISCRIMINATOR_ALIASES",
     "STATE_INTERVAL",
     "AdversarialMixin",
     "CompoundRewardNormalizer",
@@ -83,6 +85,7 @@ __all__ = [
     "EnvRewardRecorder",
     "imitation_reward",
     "relabel_rewards",
+    "resolve_discriminator_class",
     "resolve_discriminator_kwargs",
 ]
 
@@ -188,6 +191,35 @@ _RECURRENT_ONLY = (
 CONTEXTS = ("window", "carried", "stored")
 #: context "stored": steps between two of D's stored states (the burn-in covers the steps after one)
 STATE_INTERVAL = 16
+
+
+#: names ``discriminator_class`` accepts (YAML and ``-params``), besides a Discriminator subclass
+DISCRIMINATOR_ALIASES: dict[str, type[Discriminator]] = {
+    "mlp": MlpDiscriminator,
+    "lstm": RecurrentDiscriminator,
+}
+
+
+def resolve_discriminator_class(
+    value: type[Discriminator] | str | None, default: type[Discriminator]
+) -> type[Discriminator]:
+    """``discriminator_class`` as a class: ``None`` is the algorithm's own, a name is looked up in
+    :data:`DISCRIMINATOR_ALIASES`."""
+    if value is None:
+        return default
+    if isinstance(value, str):
+        if value not in DISCRIMINATOR_ALIASES:
+            raise ValueError(
+                f"unknown discriminator_class {value!r}; choose one of {sorted(DISCRIMINATOR_ALIASES)} "
+                "or pass a sb3_rirl.networks.discriminator.Discriminator subclass"
+            )
+        return DISCRIMINATOR_ALIASES[value]
+    if not (isinstance(value, type) and issubclass(value, Discriminator)):
+        raise TypeError(
+            f"discriminator_class must be a Discriminator subclass, one of {sorted(DISCRIMINATOR_ALIASES)} "
+            f"or None, got {value!r}"
+        )
+    return value
 
 
 def _learning_rate_schedule(value: float | str | Schedule) -> Schedule:
@@ -435,11 +467,13 @@ class AdversarialMixin(HostAlgorithm):
     :param demo_expert: the registered expert that records them (``sb3_rirl.experts``): ``"scripted"``
         (the privileged planner) or ``"explorer"`` (acts on the robot's own observations only)
     :param discriminator_kwargs: see :class:`DiscriminatorConfig`
+    :param discriminator_class: D's network: ``None`` (the algorithm's own: an LSTM D for RIRL, an MLP D for
+        IADRL and GAIL), ``"lstm"``, ``"mlp"`` or a :class:`~sb3_rirl.networks.discriminator.Discriminator` subclass
     :param kwargs: every argument of the base algorithm
     """
 
-    #: the discriminator class of this algorithm
-    discriminator_class: ClassVar[type[Discriminator]] = RecurrentDiscriminator
+    #: the algorithm's default discriminator class (an instance holds the one it uses)
+    discriminator_class: type[Discriminator] = RecurrentDiscriminator
     #: policy_kwargs used when the user passes none
     default_policy_kwargs: ClassVar[dict[str, Any]] = {}
 
@@ -456,6 +490,7 @@ class AdversarialMixin(HostAlgorithm):
         n_demo_episodes: int = 50,
         demo_expert: str = "scripted",
         discriminator_kwargs: dict[str, Any] | None = None,
+        discriminator_class: type[Discriminator] | str | None = None,
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:
@@ -476,6 +511,9 @@ class AdversarialMixin(HostAlgorithm):
         self.n_demo_episodes = n_demo_episodes
         self.demo_expert = demo_expert
         self.discriminator_kwargs = discriminator_kwargs
+        self.discriminator_class = resolve_discriminator_class(
+            discriminator_class, type(self).discriminator_class
+        )
         self.disc_seconds_total = 0.0
         #: D's gradient steps so far (saved: the lazy penalty's phase survives save/load and resume)
         self.disc_updates_total = 0

@@ -125,17 +125,18 @@ def test_bootstrap_preserved_on_truncated_steps_and_gae_recomputed(demos):
         assert np.allclose(rec["returns"], ret, atol=1e-5)
 
 
-def _scored_rollouts(cls, demos, **disc):
+def _scored_rollouts(cls, demos, discriminator_class=None, **disc):
+    """3 rollouts of 3 envs with short episodes through an untrained D: its discriminator, the rollouts'
+    (obs, actions, episode starts) and the logits it scored them with. ``disc``: the recurrent D's keys."""
     env = cartpole_env(n_envs=3, max_episode_steps=9)
+    recurrent = {None: cls is RIRL, "lstm": True, "mlp": False}[discriminator_class]
+    disc_kwargs = dict(TINY_RECURRENT_D, **disc) if recurrent else dict(TINY_MLP_D)
+    common = dict(demonstrations=demos, n_steps=N_STEPS, batch_size=16, n_epochs=1, seed=0,
+                  discriminator_kwargs=dict(disc_kwargs, n_updates=0), discriminator_class=discriminator_class)  # fmt: skip
     if cls is RIRL:
-        model = tiny_rirl(
-            env, demos, cls=make_probe(RIRL), discriminator_kwargs=dict(TINY_RECURRENT_D, n_updates=0, **disc)
-        )
+        model = make_probe(RIRL)("MlpLstmPolicy", env, policy_kwargs=TINY_POLICY, **common)
     else:
-        model = make_probe(IADRL)(
-            "MlpPolicy", env, demonstrations=demos, n_steps=N_STEPS, batch_size=16, n_epochs=1,
-            policy_kwargs=TINY_MLP_POLICY, discriminator_kwargs=dict(TINY_MLP_D, n_updates=0), seed=0,
-        )  # fmt: skip
+        model = make_probe(IADRL)("MlpPolicy", env, policy_kwargs=TINY_MLP_POLICY, **common)
     model.learn(3 * 3 * N_STEPS)
     assert len(model.records) == 3
     obs = np.concatenate([r["observations"] for r in model.records])
@@ -166,9 +167,15 @@ def _online_logits(disc, obs, actions, starts, first=0):
     return np.stack(out)
 
 
-@pytest.mark.parametrize("cls", [RIRL, IADRL])
-def test_carried_scoring_equals_stepping_d_online(demos, cls):
-    disc, obs, actions, starts, offline = _scored_rollouts(cls, demos, context="carried")
+@pytest.mark.parametrize(
+    "cls, discriminator_class", [(RIRL, None), (IADRL, None), (RIRL, "mlp"), (IADRL, "lstm")]
+)
+def test_carried_scoring_equals_stepping_d_online(demos, cls, discriminator_class):
+    """Each algorithm with its own D or the other kind (``discriminator_class``) scores its rollouts as D
+    stepped online would, state carried and reset at episode starts."""
+    disc, obs, actions, starts, offline = _scored_rollouts(cls, demos, discriminator_class, context="carried")
+    expected = {None: cls is RIRL, "lstm": True, "mlp": False}[discriminator_class]
+    assert disc.is_recurrent == expected
     assert np.allclose(offline, _online_logits(disc, obs, actions, starts), atol=1e-5)
 
 
@@ -583,6 +590,40 @@ def test_mlp_discriminator_rejects_recurrent_keys_and_gail_rejects_mu():
     with pytest.raises(TypeError, match="use IADRL to set mu"):
         GAIL("MlpPolicy", env, n_steps=N_STEPS, mu=0.5)
     assert GAIL("MlpPolicy", env, n_steps=N_STEPS, batch_size=16).mu == 0.0
+
+
+def test_discriminator_class_option_round_trips_and_rejects_bad_values(demos, tmp_path):
+    """RIRL with the memoryless D (the reference of the diagnostic): it trains, is saved with its D class
+    and D's weights, and takes the MLP D's keys and defaults; bad values name the choices."""
+    model = tiny_rirl(cartpole_env(), demos, discriminator_class="mlp", discriminator_kwargs=dict(TINY_MLP_D))
+    assert (
+        isinstance(model.discriminator, MlpDiscriminator)
+        and RIRL.discriminator_class is RecurrentDiscriminator
+    )
+    assert model._disc_config.gradient_penalty == 0.0  # the MLP D's default, as in IADRL
+    model.learn(2 * 2 * N_STEPS)
+    model.save(tmp_path / "m.zip")
+    loaded = RIRL.load(tmp_path / "m.zip", env=cartpole_env(), demonstrations=demos)
+    assert loaded.discriminator_class is MlpDiscriminator and isinstance(
+        loaded.discriminator, MlpDiscriminator
+    )
+    for a, b in zip(
+        model.discriminator.state_dict().values(), loaded.discriminator.state_dict().values(), strict=True
+    ):
+        assert th.equal(a, b)
+    assert isinstance(tiny_rirl(cartpole_env(), demos, discriminator_class=RecurrentDiscriminator).discriminator,
+                      RecurrentDiscriminator)  # fmt: skip
+    with pytest.raises(
+        ValueError,
+        match=r"unknown discriminator_kwargs key\(s\) \['lstm_hidden_size', 'window_length'\] for the MLP",
+    ):
+        tiny_rirl(cartpole_env(), demos, discriminator_class="mlp")  # TINY_RECURRENT_D's keys
+    with pytest.raises(
+        ValueError, match=r"unknown discriminator_class 'gru'; choose one of \['lstm', 'mlp'\]"
+    ):
+        tiny_rirl(cartpole_env(), demos, discriminator_class="gru")
+    with pytest.raises(TypeError, match="discriminator_class must be a Discriminator subclass"):
+        tiny_rirl(cartpole_env(), demos, discriminator_class=th.nn.LSTM)
 
 
 def test_linear_discriminator_learning_rate_string(demos):

@@ -3,6 +3,7 @@
 #   mu                    weight of the environment reward (paper: 0.1)
 #   reward_form           imitation reward from D: log_d | neg_log_1m_d | logit
 #   discriminator_kwargs  mapping passed to the discriminator (not eval'd, unlike policy_kwargs)
+#   discriminator_class   lstm (RIRL's default) | mlp (IADRL's and GAIL's): the kind of D
 #   demonstrations        a path to a saved Demonstrations file, or {expert: scripted, episodes: N}:
 #                         recorded from the expert registered for the env id (sb3_rirl.experts) at the
 #                         first learn(). sb3_rirl.experiments.zoo translates the mapping into
