@@ -125,11 +125,16 @@ def test_bootstrap_preserved_on_truncated_steps_and_gae_recomputed(demos):
         assert np.allclose(rec["returns"], ret, atol=1e-5)
 
 
+def _recurrent_d(cls, discriminator_class):
+    """Whether ``cls`` built with ``discriminator_class`` ("lstm", "mlp" or None: its own) has an LSTM D."""
+    return {None: cls is RIRL, "lstm": True, "mlp": False}[discriminator_class]
+
+
 def _scored_rollouts(cls, demos, discriminator_class=None, **disc):
     """3 rollouts of 3 envs with short episodes through an untrained D: its discriminator, the rollouts'
     (obs, actions, episode starts) and the logits it scored them with. ``disc``: the recurrent D's keys."""
     env = cartpole_env(n_envs=3, max_episode_steps=9)
-    recurrent = {None: cls is RIRL, "lstm": True, "mlp": False}[discriminator_class]
+    recurrent = _recurrent_d(cls, discriminator_class)
     disc_kwargs = dict(TINY_RECURRENT_D, **disc) if recurrent else dict(TINY_MLP_D)
     common = dict(demonstrations=demos, n_steps=N_STEPS, batch_size=16, n_epochs=1, seed=0,
                   discriminator_kwargs=dict(disc_kwargs, n_updates=0), discriminator_class=discriminator_class)  # fmt: skip
@@ -174,8 +179,7 @@ def test_carried_scoring_equals_stepping_d_online(demos, cls, discriminator_clas
     """Each algorithm with its own D or the other kind (``discriminator_class``) scores its rollouts as D
     stepped online would, state carried and reset at episode starts."""
     disc, obs, actions, starts, offline = _scored_rollouts(cls, demos, discriminator_class, context="carried")
-    expected = {None: cls is RIRL, "lstm": True, "mlp": False}[discriminator_class]
-    assert disc.is_recurrent == expected
+    assert disc.is_recurrent == _recurrent_d(cls, discriminator_class)
     assert np.allclose(offline, _online_logits(disc, obs, actions, starts), atol=1e-5)
 
 
