@@ -111,6 +111,30 @@ def test_sampled_settings_build_the_model_and_keep_the_yaml_entry(algo):
         study.tell(trial, 0.0)
 
 
+@pytest.mark.parametrize(("algo", "d_kind"), [("rirl", "mlp"), ("iadrl", "lstm")])
+def test_sampler_draws_the_keys_of_the_configured_discriminator_class(algo, d_kind):
+    """With ``discriminator_class`` set to the other kind in the entry, the trial draws that kind's D keys
+    (an LSTM size only for an LSTM D), the model accepts them, and the converter gives them back."""
+    from rl_zoo3 import hyperparams_opt
+
+    custom = {"discriminator_class": d_kind, "discriminator_kwargs": {"net_arch": [32, 32]}}  # no LSTM keys
+    manager = _manager(algo, hyperparams=custom)
+    entry = _entry(manager)
+    assert entry["discriminator_class"] == d_kind
+    trial = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=1)).ask()
+    with samplers.fixed_hyperparameters(entry):
+        sampled = hyperparams_opt.HYPERPARAMS_SAMPLER[algo](trial, 1, 1, {})
+    model = _build(algo, manager, {**entry, **sampled})
+    recurrent = d_kind == "lstm"
+    assert model.discriminator_class.is_recurrent == recurrent
+    assert ("disc_lstm_hidden_size" in trial.params) == recurrent
+    assert ("lstm_hidden_size" in sampled["discriminator_kwargs"]) == recurrent
+    if recurrent:
+        assert model._disc_config.lstm_hidden_size == trial.params["disc_lstm_hidden_size"]
+    converted = hyperparams_opt.HYPERPARAMS_CONVERTER[algo](dict(trial.params))
+    assert samplers.merge_nested(entry, converted) == sampled
+
+
 def test_trial_id_trains_a_trial_as_sampled(tmp_path):
     """``--storage URL --study-name S --trial-id N`` puts trial N's settings over the YAML entry, merged
     as in the trial (also for trial 0, which rl-zoo3 2.9.2 skips), with ``-params`` still winning."""

@@ -8,7 +8,8 @@
   ``ppo``): ``n_steps``, ``batch_size``, ``gamma``, ``gae_lambda``, ``learning_rate``, ``ent_coef``,
   ``clip_range``, ``n_epochs``, ``max_grad_norm``, the actor/critic ``net_arch`` and ``activation_fn``;
 - the adversarial algorithms add :func:`sample_adversarial`: ``mu`` (not for GAIL, where it is 0),
-  ``reward_form`` and the discriminator's size, learning rate and gradient penalty.
+  ``reward_form`` and the discriminator's size, learning rate and gradient penalty (its LSTM size only when
+  the entry's ``discriminator_class``, or the algorithm's own D, is recurrent).
 
 The sampled ``policy_kwargs`` / ``discriminator_kwargs`` *update* the YAML entry's mappings instead of
 replacing them (:func:`merge_nested`), so a trial keeps e.g. the policy's ``lstm_hidden_size`` and
@@ -38,7 +39,7 @@ import optuna
 
 from sb3_rirl.algos import ADVERSARIAL_ALGOS, ALGOS
 from sb3_rirl.gail import GAIL
-from sb3_rirl.gail_recurrent import REWARD_FORMS, AdversarialMixin
+from sb3_rirl.gail_recurrent import REWARD_FORMS, AdversarialMixin, resolve_discriminator_class
 
 __all__ = [
     "DISC_GRADIENT_PENALTIES",
@@ -133,8 +134,8 @@ def apply_trial(hyperparams: Mapping[str, Any], trial_params: Mapping[str, Any])
 
 
 # ------------------------------------------------------------------------------------ samplers by name
-def _parts(algo: str) -> tuple[str, dict[str, bool] | None]:
-    """rl-zoo3's sampler for the host of ``algo``, and the :func:`sample_adversarial` options (or None)."""
+def _parts(algo: str) -> tuple[str, type[AdversarialMixin] | None]:
+    """rl-zoo3's sampler for the host of ``algo``, and its adversarial class (None if it has no D)."""
     from sb3_contrib import RecurrentPPO
 
     cls = ALGOS[algo]
@@ -142,20 +143,28 @@ def _parts(algo: str) -> tuple[str, dict[str, bool] | None]:
     if algo not in ADVERSARIAL_ALGOS:
         return host, None
     assert issubclass(cls, AdversarialMixin)
-    return host, {"recurrent": cls.discriminator_class.is_recurrent, "with_mu": not issubclass(cls, GAIL)}
+    return host, cls
+
+
+def _adversarial_options(cls: type[AdversarialMixin], entry: Mapping[str, Any]) -> dict[str, bool]:
+    """:func:`sample_adversarial`'s options for ``cls`` under the YAML ``entry``: its ``discriminator_class``
+    (if set) decides whether D is recurrent, as it does in the model."""
+    d_class = resolve_discriminator_class(entry.get("discriminator_class"), cls.discriminator_class)
+    return {"recurrent": d_class.is_recurrent, "with_mu": not issubclass(cls, GAIL)}
 
 
 def make_sampler(algo: str, host_samplers: Mapping[str, Sampler]) -> Sampler:
     """The sampler of ``algo`` (a name of ``ALGOS``): ``host_samplers[host]`` (rl-zoo3's) plus the
-    adversarial settings, merged into the entry given by :func:`fixed_hyperparameters`."""
+    adversarial settings, merged into the entry given by :func:`fixed_hyperparameters` (whose
+    ``discriminator_class`` picks the D keys drawn)."""
     host, adversarial = _parts(algo)
     base = host_samplers[host]
 
     def sample(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
         params = dict(base(trial, n_actions, n_envs, additional_args))
-        if adversarial is not None:
-            params.update(sample_adversarial(trial, **adversarial))
         fixed = _FIXED.get()
+        if adversarial is not None:
+            params.update(sample_adversarial(trial, **_adversarial_options(adversarial, fixed or {})))
         return params if fixed is None else merge_nested(fixed, params)
 
     sample.__name__ = sample.__qualname__ = f"sample_{algo}_params"
@@ -164,11 +173,15 @@ def make_sampler(algo: str, host_samplers: Mapping[str, Sampler]) -> Sampler:
 
 def make_converter(algo: str, host_samplers: Mapping[str, Sampler]) -> Callable[[dict], dict[str, Any]]:
     """``trial.params`` -> the settings :func:`make_sampler`'s sampler drew for them (replayed through an
-    ``optuna.trial.FixedTrial``, so sampler and converter cannot disagree); not merged."""
+    ``optuna.trial.FixedTrial``, so sampler and converter cannot disagree); not merged. D's kind is read
+    from the trial: its LSTM size was drawn if and only if D was recurrent."""
     sample = make_sampler(algo, host_samplers)
 
     def convert(sampled_params: dict[str, Any]) -> dict[str, Any]:
-        with fixed_hyperparameters({}):
+        entry = {}
+        if algo in ADVERSARIAL_ALGOS:
+            entry["discriminator_class"] = "lstm" if "disc_lstm_hidden_size" in sampled_params else "mlp"
+        with fixed_hyperparameters(entry):
             return sample(optuna.trial.FixedTrial(dict(sampled_params)), 0, 1, {})  # type: ignore[arg-type]
 
     convert.__name__ = convert.__qualname__ = f"convert_{algo}_params"
