@@ -44,7 +44,73 @@ def test_the_agents_fit_the_size_budget():
 
 @pytest.mark.parametrize("agent", SHIPPED, ids=[f"{a.algo}-{a.env_id}" for a in SHIPPED])
 def test_shipped_agent_replays_its_recorded_test_episodes(agent):
+    reason = agents.replays_here(agent.provenance)
+    if reason is not None:
+        pytest.skip(reason)
     zoo.register()
+    assert agents.check_episodes(agent) == []
+
+
+@pytest.mark.parametrize("agent", SHIPPED, ids=[f"{a.algo}-{a.env_id}" for a in SHIPPED])
+def test_shipped_agent_network_reproduces_its_probe(agent):
+    """On any machine: the stored inputs give the stored values, log-probabilities and entropies."""
+    zoo.register()
+    probe = agent.provenance["probe"]
+    assert len(probe["observations"]) == len(probe["actions"]) == len(probe["values"]) == agents.PROBE_STEPS
+    assert agents.check_probe(agent) == []
+
+
+def _copy(agent: agents.Agent, tmp_path: Path) -> tuple[agents.Agent, dict]:
+    copy = tmp_path / agent.algo / f"{agent.env_id}_1"
+    shutil.copytree(agent.folder, copy)
+    (found,) = agents.find_agents(tmp_path)
+    return found, json.loads((copy / agents.PROVENANCE).read_text())
+
+
+def _quickest() -> agents.Agent:
+    return min(SHIPPED, key=lambda a: a.model.stat().st_size)
+
+
+def test_a_changed_probe_is_caught(tmp_path):
+    agent, record = _copy(_quickest(), tmp_path)
+    record["probe"]["values"][3] += 0.01 * (1 + abs(record["probe"]["values"][3]))
+    (agent.folder / agents.PROVENANCE).write_text(json.dumps(record))
+    zoo.register()
+    problems = agents.check(agent)
+    assert len(problems) == 1 and "probe values: step 3" in problems[0]
+
+
+def test_another_platform_checks_the_probe_and_skips_the_exact_replay(tmp_path, capsys):
+    agent, record = _copy(_quickest(), tmp_path)
+    record["check_platform"] = {**agents.current_platform(), "cpu_capability": "AVX512"}
+    mode = next(iter(record["check"]))
+    record["check"][mode][0]["steps"] += 1  # would fail the exact replay
+    (agent.folder / agents.PROVENANCE).write_text(json.dumps(record))
+    reason = agents.replays_here(record)
+    assert reason is not None and "AVX512" in reason and agents.current_platform()["cpu_capability"] in reason
+    zoo.register()
+    assert agents.check(agent) == []
+    assert len(agents.check_episodes(agent)) == 1
+    assert cli.main(["agents", "check", "--root", str(tmp_path)]) == 0
+    assert "probe only" in capsys.readouterr().out
+    # the probe is still checked there
+    record["probe"]["log_prob"][0] -= 1.0
+    (agent.folder / agents.PROVENANCE).write_text(json.dumps(record))
+    assert cli.main(["agents", "check", "--root", str(tmp_path)]) == 1
+    assert "probe log_prob: step 0" in capsys.readouterr().out
+
+
+def test_probe_command_records_the_probe_and_a_platform_that_replays(tmp_path, capsys):
+    agent, record = _copy(_quickest(), tmp_path)
+    expected = record.pop("probe"), record.pop("check_platform")
+    (agent.folder / agents.PROVENANCE).write_text(json.dumps(record))
+    assert agents.check(agent) == [f"{agent.folder / agents.PROVENANCE} lacks check_platform, probe"]
+    assert cli.main(["agents", "probe", "--root", str(tmp_path)]) == 0
+    assert "replay exactly here" in capsys.readouterr().out
+    again = agent.provenance
+    assert again["check_platform"] == agents.current_platform()
+    for key in ("observations", "actions", *agents.PROBE_OUTPUTS):
+        assert again["probe"][key] == expected[0][key], key
     assert agents.check(agent) == []
 
 
@@ -59,15 +125,14 @@ def test_an_agent_without_provenance_fails_the_check(tmp_path):
 
 
 def test_a_changed_record_is_caught(tmp_path):
-    agent = min(SHIPPED, key=lambda a: a.model.stat().st_size)  # the quickest to replay
-    copy = tmp_path / agent.algo / f"{agent.env_id}_1"
-    shutil.copytree(agent.folder, copy)
-    record = json.loads((copy / agents.PROVENANCE).read_text())
+    agent, record = _copy(_quickest(), tmp_path)
+    if agents.replays_here(record) is not None:
+        pytest.skip(agents.replays_here(record))
     mode = next(iter(record["check"]))
     record["check"][mode][0]["steps"] += 1
-    (copy / agents.PROVENANCE).write_text(json.dumps(record))
+    (agent.folder / agents.PROVENANCE).write_text(json.dumps(record))
     zoo.register()
-    problems = agents.check(agents.find_agents(tmp_path)[0])
+    problems = agents.check(agent)
     assert len(problems) == 1 and "steps" in problems[0]
 
 
@@ -102,6 +167,8 @@ def test_pack_check_and_demo_round_trip(tiny_run, tmp_path, capsys):
     record = json.loads((agent / agents.PROVENANCE).read_text())
     assert record["seed"] == 0 and record["timesteps"] >= 2048 and record["evaluation"]["episodes"] == 4
     assert [len(v) for v in record["check"].values()] == [2, 2]  # the first n_eval_envs episodes per mode
+    assert record["check_platform"] == agents.current_platform()
+    assert len(record["probe"]["actions"]) == agents.PROBE_STEPS and record["probe"]["seed"] == 10000
     assert cli.main(["agents", "check", "--root", str(root)]) == 0
     assert "ok" in capsys.readouterr().out
     # packing again needs --overwrite; a run that is not finished is refused

@@ -11,8 +11,15 @@ Layout of the agents folder (``trained-agents/`` at the repository root)::
 so ``rirl enjoy --algo rirl --env RFIDStoreSmall-v0`` (``-f trained-agents`` by default when that folder is
 here) and ``python -m sb3_rirl.enjoy -f trained-agents ...`` load them as rl-zoo3 loads its own. An agent is
 packed from a finished ``rirl compare`` run (``rirl agents pack RUN``): its first ``n_envs`` test episodes
-of each mode are stored with it, and :func:`check` replays exactly those episodes (same seeds, same batch
-of envs, same random streams) and compares them: same seed, same numbers.
+of each mode are stored with it, and :func:`check_episodes` replays exactly those episodes (same seeds, same
+batch of envs, same random streams) and compares them: same seed, same numbers.
+
+That replay is exact only on the CPU type that recorded it (``check_platform``): torch's float results differ
+between CPU kernels, and over hundreds of steps those differences flip actions. The *probe* holds on any
+machine: the observations and actions of the first :data:`PROBE_STEPS` steps of one test episode, with the
+network's values, log-probabilities and entropies on them; :func:`check_probe` feeds the stored inputs
+through the loaded model (and its observation normaliser) and compares the outputs within a tolerance far
+above CPU rounding. :func:`check` does both where the platform matches, the probe alone elsewhere.
 """
 
 from __future__ import annotations
@@ -21,13 +28,16 @@ import argparse
 import json
 import math
 import os
+import platform
 import shutil
 import subprocess
 import zipfile
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from sb3_rirl.experiments import evaluation
 
@@ -45,9 +55,17 @@ PROVENANCE_KEYS = (
     "command",
     "evaluation",
     "check",
+    "check_platform",
+    "probe",
 )
-#: episode fields compared by :func:`check`
+#: episode fields compared by :func:`check_episodes`
 CHECKED_FIELDS = ("seed", "steps", "episode_return", "finished", "unscanned_pct")
+#: steps of one test episode kept as the network probe
+PROBE_STEPS = 16
+#: the network outputs the probe compares
+PROBE_OUTPUTS = ("values", "log_prob", "entropy")
+#: relative and absolute tolerance of the probe (CPU kernels differ by ~1e-6)
+PROBE_TOL = 1e-3
 
 
 @dataclass(frozen=True)
@@ -177,12 +195,102 @@ def pack(
             "summary": summary["summary"],
         },
         "check": {mode: _check_rows(episodes, mode, n_check) for mode in summary["summary"]},
+        "check_platform": current_platform(),
         "packed_at": source_commit(),
     }
     if note:
         provenance["note"] = note
-    (folder / PROVENANCE).write_text(json.dumps(provenance, indent=2, default=_plain) + "\n")
-    return Agent(algo, env_id, folder)
+    agent = Agent(algo, env_id, folder)
+    provenance["probe"] = record_probe(agent, provenance)
+    _write_provenance(agent, provenance)
+    return agent
+
+
+def _write_provenance(agent: Agent, record: dict[str, Any]) -> None:
+    (agent.folder / PROVENANCE).write_text(json.dumps(record, indent=2, default=_plain) + "\n")
+
+
+def current_platform() -> dict[str, str]:
+    """What decides torch's float results on this machine: its version, CPU kernel set and architecture."""
+    import torch
+
+    return {
+        "torch": torch.__version__,
+        "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "machine": platform.machine(),
+    }
+
+
+def replays_here(record: dict[str, Any]) -> str | None:
+    """None if the check episodes of ``record`` (a provenance) were recorded on this platform, else why not."""
+    here, there = current_platform(), record.get("check_platform")
+    if there == here:
+        return None
+    return (
+        f"the check episodes were recorded on {there}, this machine is {here}: the exact replay holds only "
+        "on the platform that recorded it (the network probe is checked everywhere)"
+    )
+
+
+def _network_outputs(
+    model: Any, observations: np.ndarray, actions: np.ndarray, normalize: Callable[[Any], Any] | None
+) -> dict[str, list[float]]:
+    """The policy's values, log-probabilities of ``actions`` and entropies along one episode's first steps
+    (a recurrent policy from zero LSTM states, an episode start at step 0)."""
+    import torch
+    from gymnasium import spaces
+    from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
+    from sb3_contrib.common.recurrent.type_aliases import RNNStates
+
+    policy = model.policy
+    obs = normalize(observations) if normalize is not None else observations
+    obs_t, _ = policy.obs_to_tensor(np.asarray(obs, dtype=np.float32))
+    act_t = torch.as_tensor(actions, device=policy.device)
+    if isinstance(model.action_space, spaces.Discrete):
+        act_t = act_t.long().flatten()
+    with torch.no_grad():
+        if isinstance(policy, RecurrentActorCriticPolicy):
+            layers, _, size = policy.lstm_hidden_state_shape
+            zero = torch.zeros(layers, 1, size, device=policy.device)
+            states = RNNStates((zero, zero), (zero, zero))
+            starts = torch.zeros(len(observations), device=policy.device)
+            starts[0] = 1.0
+            values, log_prob, entropy = policy.evaluate_actions(obs_t, act_t, states, starts)
+        else:
+            values, log_prob, entropy = policy.evaluate_actions(obs_t, act_t)
+    outputs = {"values": values, "log_prob": log_prob, "entropy": entropy}
+    return {k: v.flatten().tolist() for k, v in outputs.items() if v is not None}
+
+
+def record_probe(agent: Agent, record: dict[str, Any], steps: int = PROBE_STEPS) -> dict[str, Any]:
+    """The probe of ``agent``: the first ``steps`` steps of its first deterministic test episode (seed
+    ``record["evaluation"]["eval_seed"]``, one env), and the network's outputs on them."""
+    import gymnasium as gym
+
+    model, normalize = evaluation.load_model(agent.folder, agent.env_id, agent.algo)
+    ev = record["evaluation"]
+    env = gym.make(agent.env_id, **(ev.get("env_kwargs") or {}))
+    obs, _ = env.reset(seed=int(ev["eval_seed"]))
+    observations, actions, state, start = [], [], None, np.ones(1, dtype=bool)
+    for _ in range(steps):
+        batch = np.asarray(obs, dtype=np.float32)[None]
+        action, state = model.predict(
+            normalize(batch) if normalize is not None else batch, state, start, deterministic=True
+        )
+        observations.append(batch[0])
+        actions.append(action[0])
+        obs, _, terminated, truncated, _ = env.step(action[0])
+        start[:] = False
+        if terminated or truncated:
+            break
+    env.close()
+    obs_arr, act_arr = np.stack(observations), np.stack(actions)
+    return {
+        "seed": int(ev["eval_seed"]),
+        "observations": obs_arr.tolist(),
+        "actions": act_arr.tolist(),
+        **_network_outputs(model, obs_arr, act_arr, normalize),
+    }
 
 
 def _plain(value: Any) -> Any:
@@ -200,12 +308,41 @@ def _same(a: Any, b: Any, rtol: float) -> bool:
     return math.isclose(a, b, rel_tol=rtol, abs_tol=rtol)
 
 
-def check(agent: Agent, rtol: float = 1e-4) -> list[str]:
-    """Replay the agent's stored test episodes and return the differences (empty: it reproduces)."""
+def _missing(agent: Agent, record: dict[str, Any], keys: Sequence[str] = PROVENANCE_KEYS) -> list[str]:
+    missing = [k for k in keys if k not in record]
+    return [f"{agent.folder / PROVENANCE} lacks {', '.join(missing)}"] if missing else []
+
+
+def check_probe(agent: Agent, tol: float = PROBE_TOL) -> list[str]:
+    """Feed the probe's stored inputs through the agent's network; the outputs that differ (any platform)."""
     record = agent.provenance
-    missing = [k for k in PROVENANCE_KEYS if k not in record]
-    if missing:
-        return [f"{agent.folder / PROVENANCE} lacks {', '.join(missing)}"]
+    if "probe" not in record:
+        return _missing(agent, record) or [f"{agent.folder / PROVENANCE} lacks probe"]
+    probe = record["probe"]
+    model, normalize = evaluation.load_model(agent.folder, agent.env_id, agent.algo)
+    got = _network_outputs(
+        model, np.asarray(probe["observations"], dtype=np.float32), np.asarray(probe["actions"]), normalize
+    )
+    problems = []
+    for key in PROBE_OUTPUTS:
+        if key not in probe:
+            continue
+        want, have = np.asarray(probe[key]), np.asarray(got.get(key, []))
+        if want.shape != have.shape or not np.allclose(have, want, rtol=tol, atol=tol):
+            worst = int(np.argmax(np.abs(have - want))) if want.shape == have.shape else -1
+            problems.append(
+                f"{agent.algo}/{agent.env_id} probe {key}: step {worst} gives "
+                f"{have[worst] if worst >= 0 else have.shape}, provenance says {want[worst] if worst >= 0 else want.shape}"
+            )
+    return problems
+
+
+def check_episodes(agent: Agent, rtol: float = 1e-4) -> list[str]:
+    """Replay the agent's stored test episodes and return the differences (empty: it reproduces; exact only on
+    the platform that recorded them, :func:`replays_here`)."""
+    record = agent.provenance
+    if _missing(agent, record, ("evaluation", "check")):
+        return _missing(agent, record, ("evaluation", "check"))
     model, normalize = evaluation.load_model(agent.folder, agent.env_id, agent.algo)
     ev = record["evaluation"]
     problems = []
@@ -227,6 +364,17 @@ def check(agent: Agent, rtol: float = 1e-4) -> list[str]:
                         f"{agent.algo}/{agent.env_id} {mode} episode seed {want['seed']}: {key} "
                         f"{have[key]!r}, provenance says {want[key]!r}"
                     )
+    return problems
+
+
+def check(agent: Agent) -> list[str]:
+    """:func:`check_probe`, and :func:`check_episodes` where the platform recorded them; the differences."""
+    record = agent.provenance
+    if _missing(agent, record):
+        return _missing(agent, record)
+    problems = check_probe(agent)
+    if replays_here(record) is None:
+        problems += check_episodes(agent)
     return problems
 
 
@@ -261,10 +409,35 @@ def build_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     pk.add_argument("--commit", default=None, help="the commit it was trained at (default: the run's record)")
     pk.add_argument("--note", default=None)
     pk.add_argument("--overwrite", action="store_true", help="replace an agent already there")
-    ck = sub.add_parser("check", help="replay every agent's recorded test episodes (same seed, same numbers)")
-    ck.add_argument("--root", default=AGENTS_DIR)
-    ck.add_argument("--env", default=None)
+    ck = sub.add_parser(
+        "check",
+        help="check every agent's network probe, and replay its recorded test episodes where the platform "
+        "recorded them (same seed, same numbers)",
+    )
+    pr = sub.add_parser(
+        "probe",
+        help="record every agent's network probe on this machine, and its check platform if it has none and "
+        "its episodes replay exactly here",
+    )
+    for p in (ck, pr):
+        p.add_argument("--root", default=AGENTS_DIR)
+        p.add_argument("--env", default=None)
     return parser
+
+
+def _probe(agent: Agent) -> str:
+    """``rirl agents probe`` on one agent: what it recorded."""
+    record = agent.provenance
+    record["probe"] = record_probe(agent, record)
+    said = f"probe of {len(record['probe']['actions'])} steps"
+    if "check_platform" not in record:
+        if check_episodes(agent):
+            said += "; its episodes do not replay exactly here, so no check_platform was set"
+        else:
+            record["check_platform"] = current_platform()
+            said += f"; its episodes replay exactly here: check_platform {record['check_platform']}"
+    _write_provenance(agent, record)
+    return said
 
 
 def run(args: argparse.Namespace) -> int:
@@ -281,6 +454,9 @@ def run(args: argparse.Namespace) -> int:
         raise FileNotFoundError(f"no trained agents under {args.root}")
     failed = 0
     for agent in found:
+        if args.agents_command == "probe":
+            print(f"{agent.algo}/{agent.env_id}: {_probe(agent)}")
+            continue
         record = agent.provenance
         if args.agents_command == "list":
             scores = ", ".join(f"{mode} {_score(s)}" for mode, s in record["evaluation"]["summary"].items())
@@ -290,7 +466,8 @@ def run(args: argparse.Namespace) -> int:
             continue
         problems = check(agent)
         failed += bool(problems)
-        print(f"{'ok  ' if not problems else 'FAIL'} {agent.algo}/{agent.env_id}")
+        scope = "" if replays_here(record) is None else " (probe only: episodes recorded on another platform)"
+        print(f"{'ok  ' if not problems else 'FAIL'} {agent.algo}/{agent.env_id}{scope}")
         for problem in problems:
             print(f"     {problem}")
     return 1 if failed else 0

@@ -207,7 +207,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     from sb3_rirl.experiments import agents, showcase
 
-    agents.build_parser(sub.add_parser("agents", help="the trained agents: list, pack a run, check"))
+    agents.build_parser(sub.add_parser("agents", help="the trained agents: list, pack a run, check, probe"))
     showcase.build_parser(
         sub.add_parser("demo", help="the shipped agents side by side: table, Fig 8, GIFs (make demo)")
     )
