@@ -180,20 +180,38 @@ def test_changed_test_settings_re_evaluate_without_retraining(tmp_path):
     assert json.loads((folder / "done.json").read_text())["spec"]["eval_episodes"] == 3
 
 
+def _cartpole_spec(timesteps: int) -> compare.RunSpec:
+    """PPO seed 0 on CartPole-v1, 1 env x 64 steps per rollout, 1 test episode."""
+    params = {"n_envs": 1, "n_steps": 64, "batch_size": 64}
+    return compare.make_specs("CartPole-v1", ["ppo"], [0], timesteps, params=params, eval_episodes=1)[0]
+
+
 def test_unfinished_run_is_redone(tmp_path):
-    spec = compare.make_specs(
-        "CartPole-v1",
-        ["ppo"],
-        [0],
-        64,
-        params={"n_envs": 1, "n_steps": 64, "batch_size": 64},
-        eval_episodes=1,
-    )[0]
+    spec = _cartpole_spec(64)
     folder = compare.run_dir(tmp_path, spec)
     folder.mkdir(parents=True)
     (folder / "stale.txt").write_text("crashed half way")
     assert compare.run_specs([spec], tmp_path, jobs=1, progress=False) == [spec]
     assert compare.is_done(tmp_path, spec) and not (folder / "stale.txt").exists()
+
+
+def test_a_run_trained_with_other_settings_is_refused_not_deleted(tmp_path, capsys):
+    """A rerun on the same --out with another budget names the run and the change and leaves every file
+    as it was (also through run_specs); --retrain replaces the run."""
+    out = tmp_path / "cmp"
+    args = ["compare", "--env", "CartPole-v1", "--algos", "ppo", "--seeds", "1", "--eval-episodes", "1", "-q",
+            "--jobs", "1", "--out", str(out), "-params", "n_envs:1", "n_steps:64", "batch_size:64"]  # fmt: skip
+    assert cli.main([*args, "--timesteps", "128"]) == 0
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    assert cli.main([*args, "--timesteps", "192"]) == 2
+    err = capsys.readouterr().err
+    assert "ppo/seed_0 (finished training): timesteps 128 -> 192" in err and "--retrain" in err
+    spec = _cartpole_spec(192)
+    with pytest.raises(FileExistsError, match="timesteps 128 -> 192"):
+        compare.run_specs([spec], out, jobs=1, progress=False)
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+    assert cli.main([*args, "--timesteps", "192", "--retrain"]) == 0
+    assert json.loads((out / "runs" / "ppo" / "seed_0" / "trained.json").read_text())["timesteps"] == 192
 
 
 def test_plot_regenerates_from_csvs_alone(finished, tmp_path):

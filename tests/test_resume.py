@@ -75,7 +75,7 @@ COMPARE = ["compare", "--env", "CartPole-v1", "--algos", "ppo", "--seed-list", "
 
 
 @pytest.mark.slow
-def test_compare_killed_after_a_checkpoint_continues_as_if_never_stopped(tmp_path):
+def test_compare_killed_after_a_checkpoint_continues_as_if_never_stopped(tmp_path, capsys):
     """1 env, seed 0: the killed and resumed comparison ends with the parameters, training episodes and
     curve points of an uninterrupted one that took no checkpoint at all."""
     reference = tmp_path / "reference"
@@ -97,6 +97,13 @@ def test_compare_killed_after_a_checkpoint_continues_as_if_never_stopped(tmp_pat
     kept = sorted(p.name for p in zoo_run.glob("checkpoint_*_steps.zip"))
     assert manifest["model"] in kept and len(kept) <= 2
     assert not (run / "trained.json").exists() and not (out / report.TABLE).exists()
+    # the same folder with another budget would delete the checkpointed work: refused, naming it
+    other = [*command]
+    other[other.index("--timesteps") + 1] = "4096"
+    files = {p: p.stat().st_mtime_ns for p in run.rglob("*") if p.is_file()}
+    assert cli.main(other) == 2
+    assert "ppo/seed_0 (checkpoint at" in capsys.readouterr().err
+    assert {p: p.stat().st_mtime_ns for p in run.rglob("*") if p.is_file()} == files
 
     assert cli.main(command) == 0
     trained = report.read_rows(out / "runs.csv")

@@ -182,6 +182,12 @@ def build_parser() -> argparse.ArgumentParser:
         f"comparison continues its unfinished runs from them (default {CHECKPOINT_FREQ})",
     )
     cp.add_argument(
+        "--retrain",
+        action="store_true",
+        help="delete and train again the runs of --out trained with other settings (without it they are "
+        "refused, naming what changed)",
+    )
+    cp.add_argument(
         "--conf-dir", default=None, help="folder with <algo>.yml files (default: the packaged ones)"
     )
     cp.add_argument(
@@ -326,6 +332,7 @@ def _compare(args: argparse.Namespace) -> int:
         ray_cpus=1 if args.ray_cpus is None else args.ray_cpus,
         ray_gpus=0 if args.ray_gpus is None else args.ray_gpus,
         command=getattr(args, "invocation", None),
+        retrain=args.retrain,
     )
     print(Path(paths[report.TABLE]).read_text())
     for name, path in paths.items():

@@ -206,6 +206,46 @@ def resumable(out: Path, spec: RunSpec) -> Path | None:
     return run if same else None
 
 
+def _settings_diff(old: dict[str, Any], new: dict[str, Any]) -> str:
+    keys = sorted(k for k in old.keys() | new.keys() if old.get(k) != new.get(k))
+    return ", ".join(f"{k} {old.get(k, '(unset)')!r} -> {new.get(k, '(unset)')!r}" for k in keys)
+
+
+def replaced_runs(out: str | os.PathLike, specs: Sequence[RunSpec]) -> list[str]:
+    """The work in ``out`` that training ``specs`` would delete: finished trainings (``trained.json`` /
+    ``done.json`` with their model) and checkpointed unfinished ones whose training settings differ from
+    the spec's; one line each, naming the settings that differ."""
+    out = Path(out)
+    lines = []
+    for spec in specs:
+        folder, new = run_dir(out, spec), training_part(spec.fingerprint())
+        marker = _marker(folder / "trained.json") or _marker(folder / "done.json")
+        if marker is not None and any((folder / "zoo").glob(f"**/{spec.env_id}.zip")):
+            old, what = marker.get("spec", {}), "finished training"
+        else:
+            run = checkpoints.resumable_run(folder / "zoo", spec.algo, spec.env_id)
+            manifest = None if run is None else checkpoints.read_checkpoint(run)
+            if manifest is None:
+                continue
+            old = manifest.get("meta", {}).get("spec", {})
+            what = f"checkpoint at {manifest.get('num_timesteps', '?')} steps"
+        if training_part(old) != new:
+            lines.append(f"{spec.name} ({what}): {_settings_diff(training_part(old), new)}")
+    return lines
+
+
+def refuse_replacing(out: str | os.PathLike, specs: Sequence[RunSpec]) -> None:
+    """Raise ``FileExistsError`` if training ``specs`` in ``out`` would delete earlier work
+    (:func:`replaced_runs`), naming each run and what changed."""
+    lines = replaced_runs(out, specs)
+    if lines:
+        raise FileExistsError(
+            f"{len(lines)} run(s) in {out} were trained with other settings, and training them again would "
+            "delete that work:\n  " + "\n  ".join(lines) + "\nuse another --out, or pass --retrain "
+            "(retrain=True) to replace them"
+        )
+
+
 def train_and_evaluate(
     spec: RunSpec, out: str | os.PathLike, checkpoint_freq: int = checkpoints.CHECKPOINT_FREQ
 ) -> dict[str, Any]:
@@ -627,6 +667,7 @@ def run_specs(
     address: str | None = None,
     ray_cpus: float = 1,
     ray_gpus: float = 0,
+    retrain: bool = False,
 ) -> list[RunSpec]:
     """Train and test every spec not already done; returns those it ran.
 
@@ -638,9 +679,12 @@ def run_specs(
     (up to :data:`RAY_MAX_RETRIES` times) and continues from its latest checkpoint.
 
     Unfinished trainings that left a checkpoint continue from it (``checkpoint_freq``: env steps between
-    two checkpoints, 0 for none)."""
+    two checkpoints, 0 for none). Work trained with other settings is refused (:func:`refuse_replacing`)
+    unless ``retrain``; then it is deleted and trained again."""
     check_backend(backend, address, ray_cpus, ray_gpus)
     out = Path(out)
+    if not retrain:
+        refuse_replacing(out, specs)
     todo = [s for s in specs if not is_done(out, s)]
     skipped = len(specs) - len(todo)
     if progress and skipped:
@@ -790,17 +834,21 @@ def compare(
     ray_cpus: float = 1,
     ray_gpus: float = 0,
     command: str | None = None,
+    retrain: bool = False,
     **spec_kwargs: Any,
 ) -> dict[str, Path]:
     """The whole comparison: specs, training (resumable: a checkpoint every ``checkpoint_freq`` env steps;
     on local processes or Ray, see :func:`run_specs`), merged CSVs, figures and table; returns the artefacts.
 
-    ``command`` (the command line, if any) is kept in ``compare.json`` for the provenance of its runs."""
+    ``command`` (the command line, if any) is kept in ``compare.json`` for the provenance of its runs.
+    Runs of ``out`` trained with other settings are refused before any file changes, unless ``retrain``."""
     out = Path(out)
     if isinstance(checkpoint_freq, bool) or not isinstance(checkpoint_freq, int) or checkpoint_freq < 0:
         raise ValueError(f"checkpoint_freq must be an integer >= 0 (0: none), got {checkpoint_freq!r}")
     check_backend(backend, address, ray_cpus, ray_gpus)  # a missing Ray fails before any file changes
     specs = make_specs(env_id, algos, seeds, timesteps, **spec_kwargs)
+    if not retrain:
+        refuse_replacing(out, specs)
     out.mkdir(parents=True, exist_ok=True)
     settings = {
         "env_id": env_id,
@@ -815,6 +863,6 @@ def compare(
         for name in (*MERGED, *FIGURES, CURVE_FIGURE, TABLE, *(c[1] for c in CDF_METRICS)):
             (out / name).unlink(missing_ok=True)
     _write_json(out / "compare.json", settings)
-    run_specs(specs, out, jobs, progress, checkpoint_freq, backend, address, ray_cpus, ray_gpus)
+    run_specs(specs, out, jobs, progress, checkpoint_freq, backend, address, ray_cpus, ray_gpus, retrain)
     collect(out, specs)
     return plot(out)
