@@ -167,6 +167,8 @@ def test_train_killed_after_a_checkpoint_resumes_rirl_exactly(tmp_path, monkeypa
         cwd=tmp_path,
     )
     assert manifest["env"]["exact"] and manifest["vecnormalize"]
+    # what a kill between committing a checkpoint and removing the one before it leaves
+    (run / "checkpoint_1_steps.zip").write_bytes(b"superseded")
     before = {p.name: p.stat().st_mtime_ns for p in run.iterdir()}
     # another budget cannot continue it (the schedules depend on the budget): refused, nothing touched
     assert cli.main(["train", *_train_args(8192, "logs")]) == 2

@@ -253,7 +253,6 @@ def _zoo_exp_manager() -> type[ZooExperimentManager]:
             self.continue_training = True  # the model comes from _load_pretrained_agent: the checkpoint
             self._resume = manifest
             self._prior_wall_time_s = float(manifest["wall_time_s"])
-            remove_stale_checkpoints(folder, {manifest["model"], manifest.get("vecnormalize") or ""})
             print(f"Resuming {folder} from its checkpoint at {manifest['num_timesteps']} steps")
 
         def _checkpoint_file(self, key: str) -> Path | None:
@@ -351,6 +350,10 @@ def _zoo_exp_manager() -> type[ZooExperimentManager]:
             if path is None or self._resume is None:
                 return super()._load_pretrained_agent(hyperparams, env)
             from rl_zoo3.utils import ALGOS as ZOO_ALGOS
+
+            # every setting has been checked against the checkpoint by now: a refused resume touches nothing
+            keep = {self._resume["model"], self._resume.get("vecnormalize") or ""}
+            remove_stale_checkpoints(Path(self.save_path), keep)
 
             kwargs = {k: v for k, v in hyperparams.items() if k not in ("policy", "policy_kwargs")}
             model = ZOO_ALGOS[self.algo].load(
