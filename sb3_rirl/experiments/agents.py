@@ -316,23 +316,25 @@ def _missing(agent: Agent, record: dict[str, Any], keys: Sequence[str] = PROVENA
 def check_probe(agent: Agent, tol: float = PROBE_TOL) -> list[str]:
     """Feed the probe's stored inputs through the agent's network; the outputs that differ (any platform)."""
     record = agent.provenance
-    if "probe" not in record:
-        return _missing(agent, record) or [f"{agent.folder / PROVENANCE} lacks probe"]
+    missing = _missing(agent, record, ("probe",))
+    if missing:
+        return missing
     probe = record["probe"]
     model, normalize = evaluation.load_model(agent.folder, agent.env_id, agent.algo)
     got = _network_outputs(
         model, np.asarray(probe["observations"], dtype=np.float32), np.asarray(probe["actions"]), normalize
     )
     problems = []
-    for key in PROBE_OUTPUTS:
-        if key not in probe:
-            continue
+    for key in (k for k in PROBE_OUTPUTS if k in probe):
         want, have = np.asarray(probe[key]), np.asarray(got.get(key, []))
-        if want.shape != have.shape or not np.allclose(have, want, rtol=tol, atol=tol):
-            worst = int(np.argmax(np.abs(have - want))) if want.shape == have.shape else -1
+        if want.shape != have.shape:
             problems.append(
-                f"{agent.algo}/{agent.env_id} probe {key}: step {worst} gives "
-                f"{have[worst] if worst >= 0 else have.shape}, provenance says {want[worst] if worst >= 0 else want.shape}"
+                f"{agent.algo}/{agent.env_id} probe {key}: shape {have.shape}, provenance says {want.shape}"
+            )
+        elif not np.allclose(have, want, rtol=tol, atol=tol):
+            worst = int(np.argmax(np.abs(have - want)))
+            problems.append(
+                f"{agent.algo}/{agent.env_id} probe {key}: step {worst} gives {have[worst]}, provenance says {want[worst]}"
             )
     return problems
 
@@ -341,8 +343,9 @@ def check_episodes(agent: Agent, rtol: float = 1e-4) -> list[str]:
     """Replay the agent's stored test episodes and return the differences (empty: it reproduces; exact only on
     the platform that recorded them, :func:`replays_here`)."""
     record = agent.provenance
-    if _missing(agent, record, ("evaluation", "check")):
-        return _missing(agent, record, ("evaluation", "check"))
+    missing = _missing(agent, record, ("evaluation", "check"))
+    if missing:
+        return missing
     model, normalize = evaluation.load_model(agent.folder, agent.env_id, agent.algo)
     ev = record["evaluation"]
     problems = []
@@ -370,8 +373,9 @@ def check_episodes(agent: Agent, rtol: float = 1e-4) -> list[str]:
 def check(agent: Agent) -> list[str]:
     """:func:`check_probe`, and :func:`check_episodes` where the platform recorded them; the differences."""
     record = agent.provenance
-    if _missing(agent, record):
-        return _missing(agent, record)
+    missing = _missing(agent, record)
+    if missing:
+        return missing
     problems = check_probe(agent)
     if replays_here(record) is None:
         problems += check_episodes(agent)
