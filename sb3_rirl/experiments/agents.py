@@ -313,14 +313,22 @@ def _missing(agent: Agent, record: dict[str, Any], keys: Sequence[str] = PROVENA
     return [f"{agent.folder / PROVENANCE} lacks {', '.join(missing)}"] if missing else []
 
 
-def check_probe(agent: Agent, tol: float = PROBE_TOL) -> list[str]:
-    """Feed the probe's stored inputs through the agent's network; the outputs that differ (any platform)."""
+Loaded = tuple[Any, Any]  # (model, observation normaliser or None): evaluation.load_model's result
+
+
+def _load(agent: Agent, loaded: Loaded | None) -> Loaded:
+    return evaluation.load_model(agent.folder, agent.env_id, agent.algo) if loaded is None else loaded
+
+
+def check_probe(agent: Agent, tol: float = PROBE_TOL, loaded: Loaded | None = None) -> list[str]:
+    """Feed the probe's stored inputs through the agent's network; the outputs that differ (any platform).
+    ``loaded``: the agent's model already loaded (:func:`evaluation.load_model`)."""
     record = agent.provenance
     missing = _missing(agent, record, ("probe",))
     if missing:
         return missing
     probe = record["probe"]
-    model, normalize = evaluation.load_model(agent.folder, agent.env_id, agent.algo)
+    model, normalize = _load(agent, loaded)
     got = _network_outputs(
         model, np.asarray(probe["observations"], dtype=np.float32), np.asarray(probe["actions"]), normalize
     )
@@ -339,14 +347,14 @@ def check_probe(agent: Agent, tol: float = PROBE_TOL) -> list[str]:
     return problems
 
 
-def check_episodes(agent: Agent, rtol: float = 1e-4) -> list[str]:
+def check_episodes(agent: Agent, rtol: float = 1e-4, loaded: Loaded | None = None) -> list[str]:
     """Replay the agent's stored test episodes and return the differences (empty: it reproduces; exact only on
     the platform that recorded them, :func:`replays_here`)."""
     record = agent.provenance
     missing = _missing(agent, record, ("evaluation", "check"))
     if missing:
         return missing
-    model, normalize = evaluation.load_model(agent.folder, agent.env_id, agent.algo)
+    model, normalize = _load(agent, loaded)
     ev = record["evaluation"]
     problems = []
     for mode, expected in record["check"].items():
@@ -376,9 +384,10 @@ def check(agent: Agent) -> list[str]:
     missing = _missing(agent, record)
     if missing:
         return missing
-    problems = check_probe(agent)
+    loaded = _load(agent, None)  # once for both checks
+    problems = check_probe(agent, loaded=loaded)
     if replays_here(record) is None:
-        problems += check_episodes(agent)
+        problems += check_episodes(agent, loaded=loaded)
     return problems
 
 

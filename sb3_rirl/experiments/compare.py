@@ -155,11 +155,25 @@ def is_done(out: Path, spec: RunSpec) -> bool:
 def is_trained(out: Path, spec: RunSpec) -> bool:
     """Whether ``spec``'s training finished earlier with the same training settings (``trained.json``, or
     the ``done.json`` of a run from before it existed) and its model is still there."""
-    folder = run_dir(out, spec)
+    marker = _finished_training(run_dir(out, spec), spec)
+    return marker is not None and training_part(marker.get("spec", {})) == training_part(spec.fingerprint())
+
+
+def _finished_training(folder: Path, spec: RunSpec) -> dict[str, Any] | None:
+    """The marker of a finished training in ``folder`` (``trained.json``, or the ``done.json`` of a run from
+    before it existed) if its model is still there, whatever its settings."""
     marker = _marker(folder / "trained.json") or _marker(folder / "done.json")
-    if marker is None or training_part(marker.get("spec", {})) != training_part(spec.fingerprint()):
-        return False
-    return any((folder / "zoo").glob(f"**/{spec.env_id}.zip"))
+    if marker is None or not any((folder / "zoo").glob(f"**/{spec.env_id}.zip")):
+        return None
+    return marker
+
+
+def _checkpointed_training(folder: Path, spec: RunSpec) -> tuple[Path, dict[str, Any]] | None:
+    """The rl-zoo3 folder and checkpoint manifest of an unfinished training in ``folder``, whatever its
+    settings."""
+    run = checkpoints.resumable_run(folder / "zoo", spec.algo, spec.env_id)
+    manifest = None if run is None else checkpoints.read_checkpoint(run)
+    return None if run is None or manifest is None else (run, manifest)
 
 
 # ------------------------------------------------------------------------------------------------ one run
@@ -198,10 +212,10 @@ def read_monitor(folder: Path) -> list[dict[str, float]]:
 def resumable(out: Path, spec: RunSpec) -> Path | None:
     """The rl-zoo3 folder of ``spec``'s unfinished training if it left a checkpoint of the same training
     settings (``rirl compare`` then continues it), else ``None``."""
-    run = checkpoints.resumable_run(run_dir(out, spec) / "zoo", spec.algo, spec.env_id)
-    manifest = None if run is None else checkpoints.read_checkpoint(run)
-    if manifest is None:
+    found = _checkpointed_training(run_dir(out, spec), spec)
+    if found is None:
         return None
+    run, manifest = found
     same = training_part(manifest.get("meta", {}).get("spec", {})) == training_part(spec.fingerprint())
     return run if same else None
 
@@ -219,14 +233,14 @@ def replaced_runs(out: str | os.PathLike, specs: Sequence[RunSpec]) -> list[str]
     lines = []
     for spec in specs:
         folder, new = run_dir(out, spec), training_part(spec.fingerprint())
-        marker = _marker(folder / "trained.json") or _marker(folder / "done.json")
-        if marker is not None and any((folder / "zoo").glob(f"**/{spec.env_id}.zip")):
+        marker = _finished_training(folder, spec)
+        if marker is not None:
             old, what = marker.get("spec", {}), "finished training"
         else:
-            run = checkpoints.resumable_run(folder / "zoo", spec.algo, spec.env_id)
-            manifest = None if run is None else checkpoints.read_checkpoint(run)
-            if manifest is None:
+            found = _checkpointed_training(folder, spec)
+            if found is None:
                 continue
+            manifest = found[1]
             old = manifest.get("meta", {}).get("spec", {})
             what = f"checkpoint at {manifest.get('num_timesteps', '?')} steps"
         if training_part(old) != new:
