@@ -65,6 +65,7 @@ from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import VecEnv
 from torch import nn
 
+from sb3_rirl import recurrent_ppo
 from sb3_rirl.algos import ADVERSARIAL_ALGOS, get_algo
 from sb3_rirl.experts import get_expert
 from sb3_rirl.networks.policies import PAPER_POLICY_KWARGS, MlpLstmPolicy, MultiInputLstmPolicy
@@ -311,6 +312,12 @@ def packaged_hyperparams(name: str, args: argparse.Namespace) -> tuple[Any, dict
         and hyperparams.get("demonstrations") is None
     ):
         hyperparams["n_demo_episodes"] = args.demo_episodes
+    if (
+        args.sequence_length is not None
+        and name != PACKAGED_BASELINE
+        and issubclass(get_algo(source), recurrent_ppo.RecurrentPPO)
+    ):
+        hyperparams["sequence_length"] = args.sequence_length
     if args.discriminator_kwargs and source in ADVERSARIAL_ALGOS:
         hyperparams["discriminator_kwargs"] = {
             **(hyperparams.get("discriminator_kwargs") or {}),
@@ -376,7 +383,16 @@ def describe_packaged(name: str, args: argparse.Namespace) -> str:
     if name == PACKAGED_BASELINE:
         policy = RecurrentActorCriticPolicy
     policy_name = policy if isinstance(policy, str) else f"{policy.__module__}.{policy.__name__}"
-    keys = ["n_steps", "batch_size", "n_epochs", "policy_kwargs", "mu", "reward_form", "bc_coef"]
+    keys = [
+        "n_steps",
+        "batch_size",
+        "n_epochs",
+        "sequence_length",
+        "policy_kwargs",
+        "mu",
+        "reward_form",
+        "bc_coef",
+    ]
     keys += ["discriminator_kwargs", "n_demo_episodes"]
     settings = ", ".join(f"{k}={hp[k]}" for k in keys if k in hp)
     source = PACKAGED_SOURCE.get(name, name)
@@ -396,7 +412,8 @@ def main_packaged(args: argparse.Namespace) -> None:
         f"load average at start {os.getloadavg()[0]:.2f}"
     )
     overrides = {
-        k: getattr(args, k) for k in ("n_steps", "batch_size", "n_epochs", "demo_episodes", "max_steps")
+        k: getattr(args, k)
+        for k in ("n_steps", "batch_size", "n_epochs", "demo_episodes", "max_steps", "sequence_length")
     }
     overrides = {k: v for k, v in overrides.items() if v is not None}
     if overrides:
@@ -592,6 +609,13 @@ def parse_args() -> argparse.Namespace:
         default=None,
         help="--packaged: a JSON object merged into the adversarial entries' discriminator_kwargs, e.g. "
         "'{\"gradient_penalty_interval\": 1}'",
+    )
+    parser.add_argument(
+        "--sequence-length",
+        type=int,
+        default=None,
+        help="--packaged: sequence_length (truncated BPTT) of the ppo_lstm / rirl / rirl_tuned models "
+        "(not recurrent_ppo_stock, the reference)",
     )
     parser.add_argument(
         "--rss", action="store_true", help="print the peak RSS (MiB) of each measurement (--packaged) or run"

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-from sb3_contrib import RecurrentPPO
 from stable_baselines3 import PPO
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_rirl.gail import GAIL
 from sb3_rirl.gail_recurrent import AdversarialMixin
 from sb3_rirl.iadrl import IADRL
+from sb3_rirl.recurrent_ppo import RecurrentPPO
 from sb3_rirl.rirl import RIRL
 
 __all__ = ["ADVERSARIAL_ALGOS", "ALGOS", "get_algo"]
@@ -16,7 +16,8 @@ __all__ = ["ADVERSARIAL_ALGOS", "ALGOS", "get_algo"]
 #: The paper's four methods plus the recurrent baseline: RIRL, IADRL, GAIL, PPO and RecurrentPPO.
 #: ``rirl_tuned`` is not a second algorithm: it is RIRL under another name, so that rl-zoo3 reads its own
 #: YAML file (``hyperparams/rirl_tuned.yml``: the settings that learn fastest, docs/results.md); ``rirl`` keeps
-#: the paper's.
+#: the paper's. ``ppo_lstm`` is sb3-contrib's RecurrentPPO with RIRL's one extra option, ``sequence_length``
+#: (:mod:`sb3_rirl.recurrent_ppo`; without it, sb3-contrib's class step for step).
 ALGOS: dict[str, type[BaseAlgorithm]] = {
     "rirl": RIRL,
     "rirl_tuned": RIRL,

@@ -11,13 +11,13 @@ from __future__ import annotations
 import copy
 from typing import Any, ClassVar, TypeVar
 
-from sb3_contrib import RecurrentPPO
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import MaybeCallback
 
 from sb3_rirl.cloning import ImitationMixin
 from sb3_rirl.networks.discriminator import RecurrentDiscriminator
 from sb3_rirl.networks.policies import PAPER_POLICY_KWARGS, POLICY_ALIASES
+from sb3_rirl.recurrent_ppo import RecurrentPPO
 
 __all__ = ["RIRL"]
 
@@ -47,7 +47,8 @@ class RIRL(ImitationMixin, RecurrentPPO):
     :param dagger: ``False`` (default), ``True`` or a dict: label the learner's own states with the env's
         registered expert and add them to the behaviour-cloning updates (needs ``bc_coef > 0``)
     :param policy_kwargs: None gives the paper's sizes (LSTM 128, three 512-unit layers for actor and critic)
-    :param kwargs: every other argument of ``sb3_contrib.RecurrentPPO`` (n_steps, batch_size, seed, ...)
+    :param kwargs: every other argument of ``sb3_contrib.RecurrentPPO`` (n_steps, batch_size, seed, ...) and
+        ``sequence_length`` (truncated BPTT, see :class:`sb3_rirl.recurrent_ppo.RecurrentPPO`)
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {**RecurrentPPO.policy_aliases, **POLICY_ALIASES}

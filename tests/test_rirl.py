@@ -46,12 +46,9 @@ def params_equal(a: th.nn.Module, b: th.nn.Module) -> bool:
 def test_algos_registry():
     assert set(ALGOS) == {"rirl", "rirl_tuned", "iadrl", "gail", "ppo", "ppo_lstm"}
     assert ALGOS["rirl"] is ALGOS["rirl_tuned"] is RIRL  # two YAML files, one class
-    assert (ALGOS["iadrl"], ALGOS["gail"], ALGOS["ppo"], ALGOS["ppo_lstm"]) == (
-        IADRL,
-        GAIL,
-        PPO,
-        RecurrentPPO,
-    )
+    assert (ALGOS["iadrl"], ALGOS["gail"], ALGOS["ppo"]) == (IADRL, GAIL, PPO)
+    # sb3-contrib's RecurrentPPO plus sequence_length, RIRL's base (tests/test_sequence_length.py)
+    assert ALGOS["ppo_lstm"].__bases__ == (RecurrentPPO,) and issubclass(RIRL, ALGOS["ppo_lstm"])
     assert RIRL.policy_aliases["MlpLstmPolicy"] is MlpLstmPolicy
     assert RIRL.policy_aliases["MultiInputLstmPolicy"] is MultiInputLstmPolicy
 

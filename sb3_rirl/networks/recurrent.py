@@ -21,12 +21,17 @@ Training minibatches are padded to ``n_seq * max_len`` steps. :func:`use_padding
 RecurrentPPO's buffer for one whose minibatches are identical but whose LSTM states carry the padding mask
 (:class:`PaddedRNNStates`); the policies of :mod:`sb3_rirl.networks.policies` then run their MLP heads on the real
 steps only, which RecurrentPPO's masked losses cannot tell apart.
+
+:func:`use_sequence_length` (``RecurrentPPO(..., sequence_length=L)`` in :mod:`sb3_rirl.recurrent_ppo`) is the
+one option here that changes training: the buffer also cuts sequences every ``L`` steps, each starting from
+its stored LSTM state (truncated BPTT, ML-Agents' ``sequence_length``).
 """
 
 from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
 import torch as th
 from sb3_contrib import RecurrentPPO
 from sb3_contrib.common.recurrent.buffers import RecurrentDictRolloutBuffer, RecurrentRolloutBuffer
@@ -37,9 +42,13 @@ __all__ = [
     "MaskedRecurrentDictRolloutBuffer",
     "MaskedRecurrentRolloutBuffer",
     "PaddedRNNStates",
+    "SequenceRecurrentDictRolloutBuffer",
+    "SequenceRecurrentRolloutBuffer",
+    "check_sequence_length",
     "process_sequence",
     "reset_time_indices",
     "use_padding_mask",
+    "use_sequence_length",
 ]
 
 
@@ -121,42 +130,79 @@ class PaddedRNNStates(RNNStates):
         return self
 
 
-class _PaddingMaskMixin:
-    """Makes a recurrent rollout buffer attach the padding mask to the LSTM states of each minibatch."""
+class _SequenceOptionsMixin:
+    """Makes a recurrent rollout buffer cut sequences every ``sequence_length`` steps and/or attach the
+    padding mask to the LSTM states of each minibatch; with neither (the defaults) it is sb3-contrib's."""
+
+    #: attach the padding mask to the minibatches' LSTM states (:class:`PaddedRNNStates`)
+    padding_mask: bool = False
+    #: None: sb3-contrib's sequences; L: also cut at every L-th step of each env's rollout
+    sequence_length: int | None = None
 
     def _get_samples(self, *args: Any, **kwargs: Any) -> Any:
+        if self.sequence_length is not None:  # sb3-contrib's get() calls _get_samples(batch_inds, env_change)
+            batch_inds, env_change, *rest = args
+            args = (batch_inds, self._cut_every_sequence_length(env_change), *rest)
         samples = super()._get_samples(*args, **kwargs)  # type: ignore[misc]
+        if not self.padding_mask:
+            return samples
         states = samples.lstm_states
         # Same threshold as RecurrentPPO.train().
         return samples._replace(lstm_states=PaddedRNNStates(states.pi, states.vf, samples.mask > 1e-8))
 
+    def _cut_every_sequence_length(self, env_change: np.ndarray) -> np.ndarray:
+        """``env_change`` (flattened env-major: row i is step i % buffer_size of an env) also set at every
+        ``sequence_length``-th step of each env."""
+        assert self.sequence_length is not None
+        steps = np.arange(env_change.shape[0]) % self.buffer_size  # type: ignore[attr-defined]
+        cuts = (steps % self.sequence_length == 0).reshape(env_change.shape)
+        return np.maximum(env_change, cuts.astype(env_change.dtype))
 
-class MaskedRecurrentRolloutBuffer(_PaddingMaskMixin, RecurrentRolloutBuffer):
+
+class SequenceRecurrentRolloutBuffer(_SequenceOptionsMixin, RecurrentRolloutBuffer):
+    """sb3-contrib's ``RecurrentRolloutBuffer`` with the ``sequence_length`` and ``padding_mask`` options."""
+
+
+class SequenceRecurrentDictRolloutBuffer(_SequenceOptionsMixin, RecurrentDictRolloutBuffer):
+    """sb3-contrib's ``RecurrentDictRolloutBuffer`` with the ``sequence_length`` and ``padding_mask`` options."""
+
+
+class MaskedRecurrentRolloutBuffer(SequenceRecurrentRolloutBuffer):
     """sb3-contrib's ``RecurrentRolloutBuffer``, minibatches identical, states as :class:`PaddedRNNStates`."""
 
+    padding_mask = True
 
-class MaskedRecurrentDictRolloutBuffer(_PaddingMaskMixin, RecurrentDictRolloutBuffer):
+
+class MaskedRecurrentDictRolloutBuffer(SequenceRecurrentDictRolloutBuffer):
     """sb3-contrib's ``RecurrentDictRolloutBuffer``, minibatches identical, states as :class:`PaddedRNNStates`."""
 
+    padding_mask = True
 
-def use_padding_mask(model: RecurrentPPO) -> None:
-    """Swap ``model.rollout_buffer`` for its masked variant (same sizes, same minibatches, same RNG use).
 
-    With the policies of :mod:`sb3_rirl.networks.policies`, ``evaluate_actions`` then runs the MLP heads on the real
-    steps only instead of on every padded step; other policies ignore the mask. Call it after
-    ``_setup_model`` (which ``load`` runs again), e.g. at the end of an algorithm's ``_setup_model``.
-    """
+def check_sequence_length(sequence_length: Any) -> int | None:
+    """``sequence_length`` if it is None or a positive int, else a ValueError naming the problem."""
+    if sequence_length is None:
+        return None
+    if isinstance(sequence_length, bool) or not isinstance(sequence_length, int | np.integer):
+        raise ValueError(f"sequence_length must be a positive int or None, got {sequence_length!r}")
+    if sequence_length < 1:
+        raise ValueError(f"sequence_length must be >= 1, got {sequence_length}")
+    return int(sequence_length)
+
+
+def _replace_buffer(model: RecurrentPPO, masked: bool) -> None:
+    """Swap ``model.rollout_buffer`` for a :class:`SequenceRecurrentRolloutBuffer` (or its Dict / masked
+    variant): same sizes, same minibatches, same RNG use; an option the old buffer had is kept."""
     old = model.rollout_buffer
     if not isinstance(old, RecurrentRolloutBuffer | RecurrentDictRolloutBuffer):
-        raise TypeError(f"use_padding_mask needs a recurrent rollout buffer, got {type(old).__name__}")
-    if isinstance(old, MaskedRecurrentRolloutBuffer | MaskedRecurrentDictRolloutBuffer):
-        return
-    buffer_cls = (
-        MaskedRecurrentDictRolloutBuffer
-        if isinstance(old, RecurrentDictRolloutBuffer)
-        else MaskedRecurrentRolloutBuffer
-    )
-    model.rollout_buffer = buffer_cls(
+        raise TypeError(f"needs a recurrent rollout buffer, got {type(old).__name__}")
+    is_dict = isinstance(old, RecurrentDictRolloutBuffer)
+    buffer_cls: type[RecurrentRolloutBuffer | RecurrentDictRolloutBuffer]
+    if masked:
+        buffer_cls = MaskedRecurrentDictRolloutBuffer if is_dict else MaskedRecurrentRolloutBuffer
+    else:
+        buffer_cls = SequenceRecurrentDictRolloutBuffer if is_dict else SequenceRecurrentRolloutBuffer
+    new = buffer_cls(
         old.buffer_size,
         old.observation_space,
         old.action_space,
@@ -166,3 +212,41 @@ def use_padding_mask(model: RecurrentPPO) -> None:
         gamma=old.gamma,
         n_envs=old.n_envs,
     )
+    new.sequence_length = getattr(old, "sequence_length", None)
+    model.rollout_buffer = new
+
+
+def use_padding_mask(model: RecurrentPPO) -> None:
+    """Swap ``model.rollout_buffer`` for its masked variant (same sizes, same minibatches, same RNG use).
+
+    With the policies of :mod:`sb3_rirl.networks.policies`, ``evaluate_actions`` then runs the MLP heads on the real
+    steps only instead of on every padded step; other policies ignore the mask. Call it after
+    ``_setup_model`` (which ``load`` runs again), e.g. at the end of an algorithm's ``_setup_model``.
+    """
+    if not getattr(model.rollout_buffer, "padding_mask", False):
+        try:
+            _replace_buffer(model, masked=True)
+        except TypeError as error:
+            raise TypeError(f"use_padding_mask {error}") from None
+
+
+def use_sequence_length(model: RecurrentPPO, sequence_length: int | None) -> None:
+    """Train ``model`` on sequences of at most ``sequence_length`` steps (truncated BPTT).
+
+    sb3-contrib cuts a training minibatch into sequences at episode starts, env changes and the
+    minibatch's own edges, so an LSTM runs (and back-propagates) through up to ``n_steps`` steps one after
+    the other. With ``sequence_length = L`` the buffer also cuts at every L-th step of each env's rollout:
+    each piece starts from the LSTM state stored at its first step during collection, like ML-Agents'
+    ``sequence_length``. The minibatches hold the same steps; only the gradient is truncated, and the LSTM
+    runs over many short sequences side by side instead of a few long ones (faster on CPU).
+    ``None`` restores sb3-contrib's sequences. Call it after ``_setup_model``.
+    """
+    sequence_length = check_sequence_length(sequence_length)
+    if not isinstance(model.rollout_buffer, _SequenceOptionsMixin):
+        try:
+            _replace_buffer(model, masked=False)
+        except TypeError as error:
+            raise TypeError(f"use_sequence_length {error}") from None
+    buffer = model.rollout_buffer
+    assert isinstance(buffer, _SequenceOptionsMixin)
+    buffer.sequence_length = sequence_length
