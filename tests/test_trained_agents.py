@@ -82,12 +82,14 @@ def test_a_changed_probe_is_caught(tmp_path):
 
 def test_another_platform_checks_the_probe_and_skips_the_exact_replay(tmp_path, capsys):
     agent, record = _copy(_quickest(), tmp_path)
-    record["check_platform"] = {**agents.current_platform(), "cpu_capability": "AVX512"}
+    here = agents.current_platform()["cpu_capability"]
+    other = "AVX2" if here == "AVX512" else "AVX512"  # a kernel set that is not this machine's
+    record["check_platform"] = {**agents.current_platform(), "cpu_capability": other}
     mode = next(iter(record["check"]))
     record["check"][mode][0]["steps"] += 1  # would fail the exact replay
     (agent.folder / agents.PROVENANCE).write_text(json.dumps(record))
     reason = agents.replays_here(record)
-    assert reason is not None and "AVX512" in reason and agents.current_platform()["cpu_capability"] in reason
+    assert reason is not None and other in reason and here in reason
     zoo.register()
     assert agents.check(agent) == []
     assert len(agents.check_episodes(agent)) == 1
