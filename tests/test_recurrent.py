@@ -268,16 +268,9 @@ def test_training_with_fast_policy_and_padding_mask_matches_stock_recurrent_ppo(
     th.testing.assert_close(trained[1], trained[0], atol=1e-5, rtol=1e-5)
 
 
-def test_use_padding_mask_picks_the_dict_buffer_and_rejects_other_buffers() -> None:
+def test_use_padding_mask_picks_the_dict_buffer_and_rejects_other_buffers(cartpole_dict_env) -> None:
     env = make_vec_env(lambda: gym.wrappers.FlattenObservation(gym.make("CartPole-v1")), n_envs=1)
-    dict_env = make_vec_env(
-        lambda: gym.wrappers.TransformObservation(
-            gym.make("CartPole-v1"),
-            lambda obs: {"x": obs},
-            gym.spaces.Dict({"x": gym.make("CartPole-v1").observation_space}),
-        ),
-        n_envs=1,
-    )
+    dict_env = cartpole_dict_env
     model = RecurrentPPO(
         MultiInputLstmPolicy, dict_env, n_steps=16, batch_size=16, policy_kwargs=SMALL_POLICY
     )

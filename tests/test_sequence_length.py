@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import gymnasium as gym
 import numpy as np
 import pytest
 import rl_zoo3.import_envs  # noqa: F401  (registers CartPoleNoVel-v1)
@@ -31,9 +30,12 @@ SMALL_POLICY = {"net_arch": {"pi": [16], "vf": [16]}, "lstm_hidden_size": 8}
 N_STEPS = 64
 
 
-def make_model(sequence_length: int | None = None, **kwargs) -> RecurrentPPO:
+def make_model(sequence_length: int | None = None, algo: type = RecurrentPPO, **kwargs) -> RecurrentPPO:
+    """The test model; ``algo=ContribRecurrentPPO`` builds sb3-contrib's class (which has no option)."""
+    if algo is RecurrentPPO:
+        kwargs["sequence_length"] = sequence_length
     env = make_vec_env("CartPoleNoVel-v1", n_envs=2, seed=0)
-    return RecurrentPPO(
+    return algo(
         MlpLstmPolicy,
         env,
         n_steps=N_STEPS,
@@ -42,7 +44,6 @@ def make_model(sequence_length: int | None = None, **kwargs) -> RecurrentPPO:
         policy_kwargs=SMALL_POLICY,
         seed=0,
         device="cpu",
-        sequence_length=sequence_length,
         **kwargs,
     )
 
@@ -110,21 +111,13 @@ def test_a_length_of_n_steps_or_more_gives_sb3_contrib_s_minibatches() -> None:
 
 
 def test_training_without_the_option_or_with_a_long_one_is_sb3_contrib_s_exactly() -> None:
-    def stock() -> ContribRecurrentPPO:
-        env = make_vec_env("CartPoleNoVel-v1", n_envs=2, seed=0)
-        return ContribRecurrentPPO(
-            MlpLstmPolicy,
-            env,
-            n_steps=N_STEPS,
-            batch_size=48,
-            n_epochs=2,
-            policy_kwargs=SMALL_POLICY,
-            seed=0,
-            device="cpu",
-        )
-
     params = []
-    for build in (stock, lambda: make_model(None), lambda: make_model(N_STEPS), lambda: make_model(8)):
+    for build in (
+        lambda: make_model(algo=ContribRecurrentPPO),
+        lambda: make_model(None),
+        lambda: make_model(N_STEPS),
+        lambda: make_model(8),
+    ):
         model = build()  # built and trained one at a time: the seed also sets the global RNGs
         model.learn(2 * N_STEPS * 2)
         params.append(th.nn.utils.parameters_to_vector(model.policy.parameters()).detach())
@@ -164,18 +157,10 @@ def test_padding_mask_and_sequence_length_combine_in_either_order() -> None:
     assert second.rollout_buffer.sequence_length is None and second.rollout_buffer.padding_mask
 
 
-def test_dict_observations_get_the_dict_buffer() -> None:
-    dict_env = make_vec_env(
-        lambda: gym.wrappers.TransformObservation(
-            gym.make("CartPole-v1"),
-            lambda obs: {"x": obs},
-            gym.spaces.Dict({"x": gym.make("CartPole-v1").observation_space}),
-        ),
-        n_envs=1,
-    )
+def test_dict_observations_get_the_dict_buffer(cartpole_dict_env) -> None:
     model = RecurrentPPO(
         MultiInputLstmPolicy,
-        dict_env,
+        cartpole_dict_env,
         n_steps=16,
         batch_size=16,
         policy_kwargs=SMALL_POLICY,
