@@ -16,12 +16,13 @@ __all__ = ["ADVERSARIAL_ALGOS", "ALGOS", "get_algo"]
 #: The paper's four methods plus the recurrent baseline: RIRL, IADRL, GAIL, PPO and RecurrentPPO.
 #: ``rirl_tuned`` is not a second algorithm: it is RIRL under another name, so that rl-zoo3 reads its own
 #: YAML file (``hyperparams/rirl_tuned.yml``: the settings that learn fastest, docs/results.md); ``rirl`` keeps
-#: the paper's. ``ppo_lstm`` is sb3-contrib's RecurrentPPO with RIRL's one extra option, ``sequence_length``
+#: the paper's. ``iadrl_tuned`` is IADRL with ``rirl_tuned``'s adversarial and BC keys: its memoryless twin. ``ppo_lstm`` is sb3-contrib's RecurrentPPO with RIRL's one extra option, ``sequence_length``
 #: (:mod:`sb3_rirl.recurrent_ppo`; without it, sb3-contrib's class step for step).
 ALGOS: dict[str, type[BaseAlgorithm]] = {
     "rirl": RIRL,
     "rirl_tuned": RIRL,
     "iadrl": IADRL,
+    "iadrl_tuned": IADRL,
     "gail": GAIL,
     "ppo": PPO,
     "ppo_lstm": RecurrentPPO,

@@ -44,8 +44,9 @@ def params_equal(a: th.nn.Module, b: th.nn.Module) -> bool:
 
 
 def test_algos_registry():
-    assert set(ALGOS) == {"rirl", "rirl_tuned", "iadrl", "gail", "ppo", "ppo_lstm"}
+    assert set(ALGOS) == {"rirl", "rirl_tuned", "iadrl", "iadrl_tuned", "gail", "ppo", "ppo_lstm"}
     assert ALGOS["rirl"] is ALGOS["rirl_tuned"] is RIRL  # two YAML files, one class
+    assert ALGOS["iadrl"] is ALGOS["iadrl_tuned"] is IADRL
     assert (ALGOS["iadrl"], ALGOS["gail"], ALGOS["ppo"]) == (IADRL, GAIL, PPO)
     # sb3-contrib's RecurrentPPO plus sequence_length, RIRL's base (tests/test_sequence_length.py)
     assert ALGOS["ppo_lstm"].__bases__ == (RecurrentPPO,) and issubclass(RIRL, ALGOS["ppo_lstm"])

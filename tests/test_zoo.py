@@ -15,7 +15,7 @@ import pytest
 from sb3_rirl import enjoy, train
 from sb3_rirl.experiments import zoo
 
-ALGOS = ("ppo", "ppo_lstm", "rirl", "rirl_tuned", "iadrl", "gail")
+ALGOS = ("ppo", "ppo_lstm", "rirl", "rirl_tuned", "iadrl", "iadrl_tuned", "gail")
 STORE_IDS = ("RFIDStoreSmall-v0", "RFIDStoreMedium-v0", "RFIDStore-v0", "RFIDStoreDynamic-v0")
 NOVEL_IDS = ("CartPoleNoVel-v1", "PendulumNoVel-v1")
 # settings that must agree across algorithms for the comparison to be fair
@@ -108,21 +108,43 @@ def test_fair_comparison_basic_settings_agree(env_id):
         )
         assert (
             entries["iadrl"]["policy_kwargs"]
+            == entries["iadrl_tuned"]["policy_kwargs"]
             == entries["gail"]["policy_kwargs"]
             == entries["ppo"]["policy_kwargs"]
         )
 
 
-def test_rirl_tuned_changes_only_the_adversarial_and_bc_settings():
-    tuned, paper = (zoo.read_hyperparams_file(zoo.hyperparams_path(a)) for a in ("rirl_tuned", "rirl"))
+@pytest.mark.parametrize(("tuned_algo", "paper_algo"), [("rirl_tuned", "rirl"), ("iadrl_tuned", "iadrl")])
+def test_tuned_files_change_only_the_adversarial_and_bc_settings(tuned_algo, paper_algo):
+    tuned, paper = (zoo.read_hyperparams_file(zoo.hyperparams_path(a)) for a in (tuned_algo, paper_algo))
     assert set(tuned) == set(paper)
     for env_id in paper:
         keys = set(tuned[env_id]) | set(paper[env_id])
         differ = {k for k in keys if tuned[env_id].get(k) != paper[env_id].get(k)}
         assert differ <= set(zoo.ADVERSARIAL_KEYS), (
-            f"{env_id}: rirl_tuned changes {differ - set(zoo.ADVERSARIAL_KEYS)}"
+            f"{env_id}: {tuned_algo} changes {differ - set(zoo.ADVERSARIAL_KEYS)}"
         )
     assert tuned["RFIDStoreSmall-v0"]["bc_coef"] > 0 and paper["RFIDStoreSmall-v0"].get("bc_coef", 0) == 0
+
+
+@pytest.mark.parametrize("tuned", [False, True])
+def test_memoryless_twins_share_the_adversarial_settings_but_the_lstm(tuned):
+    """iadrl(.yml / _tuned.yml) is rirl's twin: the same reward mix, BC loss and demos; no discriminator LSTM."""
+    suffix = "_tuned" if tuned else ""
+    recurrent, memoryless = (
+        zoo.read_hyperparams_file(zoo.hyperparams_path(a + suffix)) for a in ("rirl", "iadrl")
+    )
+    assert set(recurrent) == set(memoryless)
+
+    def adversarial(entry: dict) -> dict:
+        out = {k: v for k, v in entry.items() if k in zoo.ADVERSARIAL_KEYS}
+        disc = dict(out.pop("discriminator_kwargs", {}))
+        disc.pop("lstm_hidden_size", None)
+        return {**out, "discriminator_kwargs": disc}
+
+    for env_id in recurrent:
+        assert adversarial(recurrent[env_id]) == adversarial(memoryless[env_id]), env_id
+        assert "lstm_hidden_size" not in memoryless[env_id].get("discriminator_kwargs", {}), env_id
 
 
 def test_adversarial_algos_are_the_adversarial_classes():

@@ -4,8 +4,8 @@
 ``HYPERPARAMS_SAMPLER`` / ``HYPERPARAMS_CONVERTER`` for every name in ``sb3_rirl.algos.ALGOS``:
 
 - the host's settings come from rl-zoo3's own sampler: its ``ppo_lstm`` one (= its PPO one) for the recurrent
-  algorithms (``rirl``, ``rirl_tuned``, ``ppo_lstm``), its ``ppo`` one for the others (``iadrl``, ``gail``,
-  ``ppo``): ``n_steps``, ``batch_size``, ``gamma``, ``gae_lambda``, ``learning_rate``, ``ent_coef``,
+  algorithms (``rirl``, ``rirl_tuned``, ``ppo_lstm``), its ``ppo`` one for the others (``iadrl``, ``iadrl_tuned``,
+  ``gail``, ``ppo``): ``n_steps``, ``batch_size``, ``gamma``, ``gae_lambda``, ``learning_rate``, ``ent_coef``,
   ``clip_range``, ``n_epochs``, ``max_grad_norm``, the actor/critic ``net_arch`` and ``activation_fn``;
 - the adversarial algorithms add :func:`sample_adversarial`: ``mu`` (not for GAIL, where it is 0),
   ``reward_form`` and the discriminator's size, learning rate and gradient penalty (its LSTM size only when
