@@ -91,10 +91,12 @@ def main(argv: list[str] | None = None) -> None:
         f"(median {np.median(done):.0f} steps)" if done else "",
     )
     stalled = [r["stalled_at_step"] for r in rows if r["stalled_at_step"] >= 0]
+    runs = np.array([r["longest_blocked_run"] for r in rows])
     print(
         f"  stalled ({args.stall} blocked steps in a row): {len(stalled)}/{len(rows)}",
         f"(first stall from step {min(stalled):.0f}, median {np.median(stalled):.0f})" if stalled else "",
     )
+    print(f"  longest blocked run per episode: median {np.median(runs):.0f}, max {runs.max():.0f}")
     if failed:
         keys = (
             "last_new_tag_step",
