@@ -22,6 +22,7 @@ import numpy as np
 import torch as th
 
 import sb3_rirl.experiments.zoo as zoo
+from sb3_rirl.experiments.args import int_at_least
 
 
 def episode_record(
@@ -73,7 +74,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--eval-seed", type=int, default=10_000)
     parser.add_argument("--deterministic", action="store_true")
-    parser.add_argument("--stall", type=int, default=1000, help="blocked steps in a row that make a stall")
+    parser.add_argument(
+        "--stall", type=int_at_least(1), default=1000, help="blocked steps in a row that make a stall"
+    )
     parser.add_argument("--stop-at-stall", action="store_true", help="end a stalled episode there")
     args = parser.parse_args(argv)
     th.set_num_threads(1)
