@@ -5,15 +5,18 @@
 
 ``--expert`` picks the registered expert by name: ``scripted`` (the default, privileged) or ``explorer``
 (observations only). Episode ``k`` of a preset resets the env with ``seed + k`` (the expert's noise generator
-gets the same seed), so every figure can be re-measured exactly. Wall times depend on the machine and its
-load.
+gets the same seed), so every figure can be re-measured exactly. Slow steps are those where the expert
+commands a speed below ``store_failures.SLOW`` of v_max (it turns in place), with the mean |omega| there.
+Wall times depend on the machine and its load.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -22,13 +25,17 @@ import numpy as np
 import sb3_rirl  # noqa: F401  (registers the store ids)
 from sb3_rirl.experts import DEFAULT_EXPERT, ExpertFactory, expert_names, get_expert
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from store_failures import SLOW  # noqa: E402  (one threshold for "slow" in every benchmark)
+
 DEFAULT_PRESETS = ["RFIDStoreSmall-v0", "RFIDStoreMedium-v0", "RFIDStore-v0", "RFIDStoreDynamic-v0"]
 
 
 def run_episode(
     env: gym.Env, seed: int, noise: float, factory: ExpertFactory | None = None
 ) -> dict[str, Any]:
-    """One seeded expert episode: steps, success, collisions, tag fraction, wall and expert seconds.
+    """One seeded expert episode: steps, success, collisions, tag fraction, wall and expert seconds, and the
+    slow steps (commanded |v| below ``SLOW`` of v_max: turning in place) with their summed |omega|.
 
     ``factory``: the expert factory (default: the env id's ``scripted`` expert).
     """
@@ -38,11 +45,14 @@ def run_episode(
     obs, info = env.reset(seed=seed)
     start = time.perf_counter()
     expert_time = 0.0
-    steps, done = 0, False
+    steps, done, slow, slow_omega = 0, False, 0, 0.0
     while not done:
         t0 = time.perf_counter()
         action, _ = expert.predict(obs, episode_start=np.array([steps == 0]))
         expert_time += time.perf_counter() - t0
+        v, omega = np.asarray(action, dtype=np.float64).reshape(-1)[:2]
+        if abs(v) < SLOW:
+            slow, slow_omega = slow + 1, slow_omega + abs(omega)
         obs, _, terminated, truncated, info = env.step(action)
         steps += 1
         done = terminated or truncated
@@ -54,6 +64,8 @@ def run_episode(
         "tag_fraction": float(info["tags_read"]) / float(info["tags_total"]),
         "wall_s": time.perf_counter() - start,
         "expert_s": expert_time,
+        "slow_steps": slow,
+        "slow_abs_omega": slow_omega,
     }
 
 
@@ -72,6 +84,7 @@ def summarise(
     success = np.array([e["success"] for e in episodes])
     finish = steps[success] if success.any() else np.array([np.nan])
     total_steps = int(steps.sum())
+    slow = sum(e["slow_steps"] for e in episodes)
     return {
         "env_id": env_id,
         "expert": expert,
@@ -88,6 +101,8 @@ def summarise(
         "wall_s": float(sum(e["wall_s"] for e in episodes)),
         "wall_s_per_episode": float(np.mean([e["wall_s"] for e in episodes])),
         "expert_us_per_step": 1e6 * sum(e["expert_s"] for e in episodes) / max(total_steps, 1),
+        "slow_fraction": slow / max(total_steps, 1),
+        "slow_mean_abs_omega": sum(e["slow_abs_omega"] for e in episodes) / max(slow, 1),
         "proposed_limit_3.5x": int(round(3.5 * float(np.median(finish)) / 50.0) * 50),
     }
 
@@ -96,7 +111,7 @@ def print_table(rows: list[dict[str, Any]]) -> None:
     """A Markdown table of the summaries."""
     header = (
         "| preset | expert | episodes | all tags read | median steps | p95 steps | max steps | collisions / 1k steps "
-        "| wall s / episode | expert us / step |"
+        "| slow steps (mean abs omega) | wall s / episode | expert us / step |"
     )
     print(header)
     print("|---" * (header.count("|") - 1) + "|")
@@ -104,6 +119,7 @@ def print_table(rows: list[dict[str, Any]]) -> None:
         print(
             f"| {r['env_id']} | {r.get('expert', DEFAULT_EXPERT)} | {r['episodes']} | {100 * r['success_rate']:.0f}% | {r['median_steps']:.0f} "
             f"| {r['p95_steps']:.0f} | {r['max_finish_steps']:.0f} | {r['collisions_per_1000_steps']:.2f} "
+            f"| {100 * r['slow_fraction']:.1f}% ({r['slow_mean_abs_omega']:.2f}) "
             f"| {r['wall_s_per_episode']:.2f} | {r['expert_us_per_step']:.0f} |"
         )
 

@@ -11,6 +11,11 @@ histogram of unread tags per episode. A histogram peaked at ``tags_per_rack`` me
 Stalls: an episode *stalls* when the robot is blocked by an obstacle ``--stall`` steps in a row (it keeps
 driving into it; a blocked step is one the env counts as a collision). ``--stop-at-stall`` ends such an
 episode there (it is counted unfinished), which saves replaying a stuck policy to the step limit.
+``--kick W`` instead answers each stall with ``--kick-steps`` steps of turning in place at omega = W (the
+policy still observes them, so its LSTM state runs on) and then hands control back: whether the policy
+finishes once unstuck tells a stall that costs the episode from a policy that is lost anyway.
+Slow steps: those where the policy commands a speed below ``SLOW`` of v_max (turning in place, or
+creeping); a kick's steps count the policy's own command, not the kick's.
 """
 
 from __future__ import annotations
@@ -24,6 +29,9 @@ import torch as th
 import sb3_rirl.experiments.zoo as zoo
 from sb3_rirl.experiments.args import int_at_least
 
+#: a commanded |v| below this fraction of v_max is a slow step
+SLOW = 0.05
+
 
 def episode_record(
     model: object,
@@ -32,23 +40,35 @@ def episode_record(
     deterministic: bool,
     stall: int = 1000,
     stop_at_stall: bool = False,
+    kick: float | None = None,
+    kick_steps: int = 10,
 ) -> dict[str, float]:
     """One test episode: finished, steps, step of the last new tag, unread/partial racks, unread tags,
-    collisions, the longest run of blocked steps and where the first ``stall``-step run began (-1: none)."""
+    collisions, the longest run of blocked steps, where the first ``stall``-step run began (-1: none),
+    slow steps, and the kicks given: with ``kick``, every stall is followed by ``kick_steps`` steps of
+    ``(v, omega) = (0, kick)`` in place of the policy's action."""
+    if stop_at_stall and kick is not None:
+        raise ValueError("stop_at_stall ends a stalled episode, kick continues it: pass one of them")
     obs, _ = env.reset(seed=seed)
     state, start, steps, last_new = None, np.ones(1, bool), 0, 0
     base = env.unwrapped
     read_before, collisions_before, run, longest, stalled_at = 0, 0, 0, 0, -1
+    slow, kicks, kicking = 0, 0, 0
     while True:
         action, state = model.predict(obs, state=state, episode_start=start, deterministic=deterministic)
+        slow += abs(float(np.asarray(action).reshape(-1)[0])) < SLOW  # the policy's own command
+        if kicking:
+            action, kicking = np.array([0.0, kick], dtype=np.float32), kicking - 1
         obs, _, terminated, truncated, info = env.step(action)
         start[:], steps = False, steps + 1
         if info["tags_read"] > read_before:
             read_before, last_new = info["tags_read"], steps
         run = run + 1 if info["collisions"] > collisions_before else 0
         collisions_before, longest = info["collisions"], max(longest, run)
-        if run == stall and stalled_at < 0:
-            stalled_at = steps - stall + 1
+        if run == stall:
+            stalled_at = steps - stall + 1 if stalled_at < 0 else stalled_at
+            if kick is not None:  # a kick never collides (v = 0), so the run ends with it
+                kicking, kicks = kick_steps, kicks + 1
         if terminated or truncated or (stop_at_stall and stalled_at >= 0):
             break
     tags_read = base.snapshot().tags_read  # (racks, tags per rack)
@@ -63,6 +83,8 @@ def episode_record(
         "collisions": float(info["collisions"]),
         "longest_blocked_run": float(longest),
         "stalled_at_step": float(stalled_at),
+        "slow_steps": float(slow),
+        "kicks": float(kicks),
     }
 
 
@@ -77,16 +99,36 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--stall", type=int_at_least(1), default=1000, help="blocked steps in a row that make a stall"
     )
-    parser.add_argument("--stop-at-stall", action="store_true", help="end a stalled episode there")
+    after = parser.add_mutually_exclusive_group()
+    after.add_argument("--stop-at-stall", action="store_true", help="end a stalled episode there")
+    after.add_argument(
+        "--kick", type=float, default=None, metavar="OMEGA", help="after each stall, turn in place at OMEGA"
+    )
+    parser.add_argument("--kick-steps", type=int_at_least(1), default=10, help="steps of each kick")
+    parser.add_argument("--progress", action="store_true", help="print one line per episode")
     args = parser.parse_args(argv)
+    if args.kick is not None and not -1.0 <= args.kick <= 1.0:
+        parser.error(f"--kick: omega is a normalised action in [-1, 1], got {args.kick}")
     th.set_num_threads(1)
     zoo.register_envs()
     model = zoo.get_algo(args.algo).load(args.model, device="cpu")
     env = gym.make(args.env)
-    rows = [
-        episode_record(model, env, args.eval_seed + i, args.deterministic, args.stall, args.stop_at_stall)
-        for i in range(args.episodes)
-    ]
+    rows = []
+    for i in range(args.episodes):
+        rows.append(
+            episode_record(
+                model,
+                env,
+                args.eval_seed + i,
+                args.deterministic,
+                args.stall,
+                args.stop_at_stall,
+                kick=args.kick,
+                kick_steps=args.kick_steps,
+            )
+        )
+        if args.progress:
+            print(f"  episode {i} (seed {args.eval_seed + i}): {rows[-1]}", flush=True)
     failed = [r for r in rows if not r["finished"]]
     done = [r["steps"] for r in rows if r["finished"]]
     print(
@@ -100,6 +142,14 @@ def main(argv: list[str] | None = None) -> None:
         f"(first stall from step {min(stalled):.0f}, median {np.median(stalled):.0f})" if stalled else "",
     )
     print(f"  longest blocked run per episode: median {np.median(runs):.0f}, max {runs.max():.0f}")
+    slow = sum(r["slow_steps"] for r in rows) / sum(r["steps"] for r in rows)
+    print(f"  slow steps (the policy commands |v| < {SLOW} v_max): {slow:.1%} of all steps")
+    if args.kick is not None:
+        kicks = np.array([r["kicks"] for r in rows])
+        print(
+            f"  kicks (omega {args.kick}, {args.kick_steps} steps each): {kicks.sum():.0f} in all, "
+            f"{(kicks > 0).sum()} episodes kicked, {sum(r['finished'] for r in rows if r['kicks']):.0f} of them finished"
+        )
     if failed:
         keys = (
             "last_new_tag_step",

@@ -1,4 +1,5 @@
-"""benchmarks/store_failures.py: the stall measure (blocked steps in a row) on scripted "policies"."""
+"""benchmarks/store_failures.py: the stall measure (blocked steps in a row) on scripted "policies", the
+kick that ends a stall, and the slow steps (also counted for the expert by benchmarks/expert_quality.py)."""
 
 from __future__ import annotations
 
@@ -49,3 +50,41 @@ def test_a_robot_that_only_turns_never_collides_or_stalls(store_failures):
     env = gym.make("RFIDStoreSmall-v0")
     row = store_failures.episode_record(_Constant((0.0, 1.0)), env, seed=3, deterministic=True, stall=50)
     assert row["collisions"] == row["longest_blocked_run"] == 0 and row["stalled_at_step"] == -1
+
+
+def test_a_kick_turns_the_robot_off_each_stall_and_the_policy_drives_on(store_failures):
+    env = gym.make("RFIDStoreSmall-v0")
+    args = dict(env=env, seed=3, deterministic=True, stall=50)
+    pushed = store_failures.episode_record(_Constant((1.0, 0.0)), **args)
+    kicked = store_failures.episode_record(_Constant((1.0, 0.0)), kick=1.0, kick_steps=10, **args)
+    assert kicked["stalled_at_step"] == pushed["stalled_at_step"]  # the same episode up to the first stall
+    # every stall ends in a kick, and a kick (v = 0) never collides: no blocked run outlasts the stall
+    assert kicked["kicks"] >= 1 and kicked["longest_blocked_run"] == 50
+    assert kicked["collisions"] <= pushed["collisions"] - 10 * (kicked["kicks"] - 1)
+    # the slow steps count the policy's own command (full speed here), not the kick's
+    assert pushed["kicks"] == kicked["slow_steps"] == pushed["slow_steps"] == 0
+    turner = store_failures.episode_record(_Constant((0.0, 1.0)), **args)
+    assert turner["slow_steps"] == turner["steps"]
+
+
+def test_stop_at_stall_and_kick_are_refused_together(store_failures):
+    env = gym.make("RFIDStoreSmall-v0")
+    with pytest.raises(ValueError, match="stop_at_stall ends a stalled episode, kick continues it"):
+        store_failures.episode_record(_Constant((1.0, 0.0)), env, 3, True, stop_at_stall=True, kick=0.5)
+    with pytest.raises(SystemExit):
+        store_failures.main(["model.zip", "--stop-at-stall", "--kick", "0.5"])
+    with pytest.raises(SystemExit):
+        store_failures.main(["model.zip", "--kick", "2"])
+
+
+def test_expert_quality_counts_the_experts_turns_in_place(monkeypatch):
+    monkeypatch.syspath_prepend(str(BENCH))
+    import expert_quality
+
+    env = gym.make("RFIDStoreSmall-v0")
+    episode = expert_quality.run_episode(env, seed=0, noise=0.0)
+    assert 0 < episode["slow_steps"] < episode["steps"]  # it drives, and it turns in place
+    assert 0 < episode["slow_abs_omega"] <= episode["slow_steps"]  # |omega| <= 1 per step
+    row = expert_quality.summarise("RFIDStoreSmall-v0", [episode, episode], max_steps=450)
+    assert row["slow_fraction"] == episode["slow_steps"] / episode["steps"]
+    assert row["slow_mean_abs_omega"] == episode["slow_abs_omega"] / episode["slow_steps"]
