@@ -26,7 +26,7 @@ import sb3_rirl  # noqa: F401  (registers the store ids)
 from sb3_rirl.experts import DEFAULT_EXPERT, ExpertFactory, expert_names, get_expert
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from store_failures import SLOW  # noqa: E402  (one threshold for "slow" in every benchmark)
+from store_failures import is_slow  # noqa: E402  (one threshold for "slow" in every benchmark)
 
 DEFAULT_PRESETS = ["RFIDStoreSmall-v0", "RFIDStoreMedium-v0", "RFIDStore-v0", "RFIDStoreDynamic-v0"]
 
@@ -35,7 +35,7 @@ def run_episode(
     env: gym.Env, seed: int, noise: float, factory: ExpertFactory | None = None
 ) -> dict[str, Any]:
     """One seeded expert episode: steps, success, collisions, tag fraction, wall and expert seconds, and the
-    slow steps (commanded |v| below ``SLOW`` of v_max: turning in place) with their summed |omega|.
+    slow steps (``store_failures.is_slow``: turning in place) with their summed |omega|.
 
     ``factory``: the expert factory (default: the env id's ``scripted`` expert).
     """
@@ -50,9 +50,8 @@ def run_episode(
         t0 = time.perf_counter()
         action, _ = expert.predict(obs, episode_start=np.array([steps == 0]))
         expert_time += time.perf_counter() - t0
-        v, omega = np.asarray(action, dtype=np.float64).reshape(-1)[:2]
-        if abs(v) < SLOW:
-            slow, slow_omega = slow + 1, slow_omega + abs(omega)
+        if is_slow(action):
+            slow, slow_omega = slow + 1, slow_omega + abs(float(np.asarray(action).reshape(-1)[1]))
         obs, _, terminated, truncated, info = env.step(action)
         steps += 1
         done = terminated or truncated

@@ -33,6 +33,11 @@ from sb3_rirl.experiments.args import int_at_least
 SLOW = 0.05
 
 
+def is_slow(action: np.ndarray) -> bool:
+    """Whether a store action ``(v, omega)`` (normalised) commands a speed below ``SLOW`` of v_max."""
+    return abs(float(np.asarray(action).reshape(-1)[0])) < SLOW
+
+
 def episode_record(
     model: object,
     env: gym.Env,
@@ -56,7 +61,7 @@ def episode_record(
     slow, kicks, kicking = 0, 0, 0
     while True:
         action, state = model.predict(obs, state=state, episode_start=start, deterministic=deterministic)
-        slow += abs(float(np.asarray(action).reshape(-1)[0])) < SLOW  # the policy's own command
+        slow += is_slow(action)  # the policy's own command
         if kicking:
             action, kicking = np.array([0.0, kick], dtype=np.float32), kicking - 1
         obs, _, terminated, truncated, info = env.step(action)
@@ -66,7 +71,8 @@ def episode_record(
         run = run + 1 if info["collisions"] > collisions_before else 0
         collisions_before, longest = info["collisions"], max(longest, run)
         if run == stall:
-            stalled_at = steps - stall + 1 if stalled_at < 0 else stalled_at
+            if stalled_at < 0:
+                stalled_at = steps - stall + 1
             if kick is not None:  # a kick never collides (v = 0), so the run ends with it
                 kicking, kicks = kick_steps, kicks + 1
         if terminated or truncated or (stop_at_stall and stalled_at >= 0):
