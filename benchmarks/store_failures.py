@@ -16,6 +16,10 @@ policy still observes them, so its LSTM state runs on) and then hands control ba
 finishes once unstuck tells a stall that costs the episode from a policy that is lost anyway.
 Slow steps: those where the policy commands a speed below ``SLOW`` of v_max (turning in place, or
 creeping); a kick's steps count the policy's own command, not the kick's.
+Bumped steps: those whose observation carries the env's bump flag (the last move was blocked). On them the
+script records what the policy's *mean* action does (also when the episode is driven by sampled actions):
+back off (v < -``SLOW``), turn (|omega| > ``TURN``) or push on (the rest): whether the policy has learned
+to recover from a collision or leans on its action noise to get free.
 """
 
 from __future__ import annotations
@@ -31,11 +35,21 @@ from sb3_rirl.experiments.args import int_at_least
 
 #: a commanded |v| below this fraction of v_max is a slow step
 SLOW = 0.05
+#: a commanded |omega| above this (normalised) is a turn
+TURN = 0.1
+#: what a mean action does on a bumped step, in the order :func:`recovery` tests them
+RECOVERIES = ("back", "turn", "push")
 
 
 def is_slow(action: np.ndarray) -> bool:
     """Whether a store action ``(v, omega)`` (normalised) commands a speed below ``SLOW`` of v_max."""
     return abs(float(np.asarray(action).reshape(-1)[0])) < SLOW
+
+
+def recovery(action: np.ndarray) -> str:
+    """What a store action ``(v, omega)`` does against an obstacle: ``"back"`` off, ``"turn"`` or ``"push"`` on."""
+    v, omega = (float(x) for x in np.asarray(action).reshape(-1)[:2])
+    return "back" if v < -SLOW else "turn" if abs(omega) > TURN else "push"
 
 
 def episode_record(
@@ -50,8 +64,9 @@ def episode_record(
 ) -> dict[str, float]:
     """One test episode: finished, steps, step of the last new tag, unread/partial racks, unread tags,
     collisions, the longest run of blocked steps, where the first ``stall``-step run began (-1: none),
-    slow steps, and the kicks given: with ``kick``, every stall is followed by ``kick_steps`` steps of
-    ``(v, omega) = (0, kick)`` in place of the policy's action."""
+    slow steps, the kicks given, and the bumped steps with what the mean action does on them
+    (``bumped_back`` / ``bumped_turn`` / ``bumped_push``, see :func:`recovery`): with ``kick``, every stall is
+    followed by ``kick_steps`` steps of ``(v, omega) = (0, kick)`` in place of the policy's action."""
     if stop_at_stall and kick is not None:
         raise ValueError("stop_at_stall ends a stalled episode, kick continues it: pass one of them")
     obs, _ = env.reset(seed=seed)
@@ -59,9 +74,15 @@ def episode_record(
     base = env.unwrapped
     read_before, collisions_before, run, longest, stalled_at = 0, 0, 0, 0, -1
     slow, kicks, kicking = 0, 0, 0
+    bump_at = base.obs_layout.bump
+    bumped = dict.fromkeys(RECOVERIES, 0)
     while True:
+        before = state
         action, state = model.predict(obs, state=state, episode_start=start, deterministic=deterministic)
         slow += is_slow(action)  # the policy's own command
+        if obs[bump_at]:
+            mean = action if deterministic else model.predict(obs, before, start, deterministic=True)[0]
+            bumped[recovery(mean)] += 1
         if kicking:
             action, kicking = np.array([0.0, kick], dtype=np.float32), kicking - 1
         obs, _, terminated, truncated, info = env.step(action)
@@ -91,6 +112,8 @@ def episode_record(
         "stalled_at_step": float(stalled_at),
         "slow_steps": float(slow),
         "kicks": float(kicks),
+        "bumped_steps": float(sum(bumped.values())),
+        **{f"bumped_{kind}": float(n) for kind, n in bumped.items()},
     }
 
 
@@ -150,6 +173,12 @@ def main(argv: list[str] | None = None) -> None:
     print(f"  longest blocked run per episode: median {np.median(runs):.0f}, max {runs.max():.0f}")
     slow = sum(r["slow_steps"] for r in rows) / sum(r["steps"] for r in rows)
     print(f"  slow steps (the policy commands |v| < {SLOW} v_max): {slow:.1%} of all steps")
+    n_bumped = sum(r["bumped_steps"] for r in rows)
+    if n_bumped:
+        shares = ", ".join(
+            f"{kind} {sum(r[f'bumped_{kind}'] for r in rows) / n_bumped:.0%}" for kind in RECOVERIES
+        )
+        print(f"  bumped steps: {n_bumped:.0f}; the mean action there: {shares}")
     if args.kick is not None:
         kicks = np.array([r["kicks"] for r in rows])
         print(

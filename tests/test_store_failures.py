@@ -88,3 +88,29 @@ def test_expert_quality_counts_the_experts_turns_in_place(monkeypatch):
     row = expert_quality.summarise("RFIDStoreSmall-v0", [episode, episode], max_steps=450)
     assert row["slow_fraction"] == episode["slow_steps"] / episode["steps"]
     assert row["slow_mean_abs_omega"] == episode["slow_abs_omega"] / episode["slow_steps"]
+
+
+class _TwoFaced:
+    """A stand-in whose sampled action drives straight on and whose mean action turns in place."""
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=False):
+        return np.array([0.0, 1.0] if deterministic else [1.0, 0.0], dtype=np.float32), state
+
+
+def test_bumped_steps_record_what_the_mean_action_does_there(store_failures):
+    env = gym.make("RFIDStoreSmall-v0")
+    pushed = store_failures.episode_record(_Constant((1.0, 0.0)), env, seed=3, deterministic=True, stall=50)
+    # every blocked step but the last is followed by an observation with the bump flag, acted on
+    assert pushed["bumped_steps"] == pushed["bumped_push"] == pushed["collisions"] - 1
+    # sampled actions drive into the wall; on the bumped steps the *mean* action is asked, and it turns
+    two = store_failures.episode_record(_TwoFaced(), env, seed=3, deterministic=False, stall=50)
+    assert two["collisions"] == pushed["collisions"] and two["bumped_turn"] == two["bumped_steps"] > 0
+    assert two["bumped_push"] == two["bumped_back"] == 0
+
+
+@pytest.mark.parametrize(
+    "action, kind",
+    [((-0.5, 0.0), "back"), ((-0.5, 1.0), "back"), ((0.0, -0.5), "turn"), ((0.3, 0.05), "push")],
+)
+def test_recovery_kinds(store_failures, action, kind):
+    assert store_failures.recovery(np.array(action)) == kind
