@@ -53,6 +53,10 @@ def forced_episode(
             return np.asarray(rows)
 
 
+def _mean(values: np.ndarray) -> float:
+    return float(np.mean(values)) if len(values) else float("nan")
+
+
 def summarise(rows: np.ndarray) -> dict[str, dict[str, float]]:
     """Per kind of expert step (``slow``, ``driving``): steps, the expert's mean v and |omega|, the policy's
     mean v, share of slow steps and |omega|, sign agreement on the expert's turns, the correlation of the
@@ -60,22 +64,20 @@ def summarise(rows: np.ndarray) -> dict[str, dict[str, float]]:
     out = {}
     slow = np.abs(rows[:, 0]) < SLOW
     for kind, mask in (("slow", slow), ("driving", ~slow)):
-        v_e, w_e, v_p, w_p = rows[mask].T if mask.any() else np.zeros((4, 0))
+        v_e, w_e, v_p, w_p = rows[mask].T
         turn = np.abs(w_e) > TURN
         both_vary = len(w_e) > 1 and np.std(w_e) > 0 and np.std(w_p) > 0
         out[kind] = {
             "steps": float(mask.sum()),
-            "expert_v": float(v_e.mean()) if len(v_e) else float("nan"),
-            "expert_abs_omega": float(np.abs(w_e).mean()) if len(w_e) else float("nan"),
-            "policy_v": float(v_p.mean()) if len(v_p) else float("nan"),
-            "policy_slow_share": float(np.mean(np.abs(v_p) < SLOW)) if len(v_p) else float("nan"),
-            "policy_abs_omega": float(np.abs(w_p).mean()) if len(w_p) else float("nan"),
+            "expert_v": _mean(v_e),
+            "expert_abs_omega": _mean(np.abs(w_e)),
+            "policy_v": _mean(v_p),
+            "policy_slow_share": _mean(np.abs(v_p) < SLOW),
+            "policy_abs_omega": _mean(np.abs(w_p)),
             "expert_turns": float(turn.sum()),
-            "turn_sign_agreement": float(np.mean(np.sign(w_p[turn]) == np.sign(w_e[turn])))
-            if turn.any()
-            else float("nan"),
+            "turn_sign_agreement": _mean(np.sign(w_p[turn]) == np.sign(w_e[turn])),
             "omega_corr": float(np.corrcoef(w_e, w_p)[0, 1]) if both_vary else float("nan"),
-            "omega_abs_error": float(np.abs(w_p - w_e).mean()) if len(w_e) else float("nan"),
+            "omega_abs_error": _mean(np.abs(w_p - w_e)),
         }
     return out
 

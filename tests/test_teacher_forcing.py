@@ -70,3 +70,12 @@ def test_an_unknown_expert_is_refused_by_name(teacher_forcing):
     env = gym.make("RFIDStoreSmall-v0")
     with pytest.raises(ValueError, match="no registered expert 'oracle'"):
         teacher_forcing.forced_episode(_Constant((0.0, 0.0)), env, seed=5, expert="oracle")
+
+
+def test_a_kind_with_no_steps_is_nan_not_an_error(teacher_forcing):
+    rows = np.array([[1.0, 0.5, 1.0, 0.5], [0.9, -0.5, 0.8, -0.4]])  # the expert never slows down
+    figures = teacher_forcing.summarise(rows)
+    assert figures["slow"]["steps"] == 0 and np.isnan(figures["slow"]["policy_v"])
+    assert figures["driving"]["turn_sign_agreement"] == 1.0 and figures["driving"][
+        "omega_corr"
+    ] == pytest.approx(1.0)
