@@ -24,10 +24,18 @@ import numpy as np
 import torch as th
 
 from sb3_rirl.experiments import zoo
-from sb3_rirl.experts import DEFAULT_EXPERT, env_id, expert_names, get_expert
+from sb3_rirl.experts import DEFAULT_EXPERT, ExpertFactory, env_id, expert_names, get_expert
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from store_failures import SLOW, TURN  # noqa: E402  (one threshold for "slow" in every benchmark)
+
+
+def expert_factory(env: str | None, expert: str) -> ExpertFactory:
+    """The factory of ``env``'s registered expert ``expert``; a clear error naming the registered ones if none."""
+    factory = get_expert(env, name=expert)
+    if factory is None:
+        raise ValueError(f"{env} has no registered expert {expert!r}; registered: {expert_names(env)}")
+    return factory
 
 
 def forced_episode(
@@ -35,12 +43,7 @@ def forced_episode(
 ) -> np.ndarray:
     """One expert-driven episode: rows ``(expert v, expert omega, policy v, policy omega)`` per step, where
     the policy's action is its answer to the expert's observation (it never acts)."""
-    factory = get_expert(env_id(env), name=expert)
-    if factory is None:
-        raise ValueError(
-            f"{env_id(env)} has no registered expert {expert!r}; registered: {expert_names(env_id(env))}"
-        )
-    teacher = factory(env, seed=seed, noise=0.0)
+    teacher = expert_factory(env_id(env), expert)(env, seed=seed, noise=0.0)
     obs, _ = env.reset(seed=seed)
     state, start, rows = None, np.ones(1, bool), []
     while True:
@@ -94,10 +97,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--json", type=Path, help="also write the figures here")
     args = parser.parse_args(argv)
     zoo.register_envs()
-    if args.expert not in expert_names(args.env):
-        parser.error(
-            f"--expert: {args.env} has no expert {args.expert!r}; registered: {expert_names(args.env)}"
-        )
+    try:
+        expert_factory(args.env, args.expert)
+    except ValueError as err:
+        parser.error(f"--expert: {err}")
     if args.episodes < 1:
         parser.error(f"--episodes must be >= 1, got {args.episodes}")
     th.set_num_threads(1)
