@@ -312,12 +312,20 @@ def packaged_hyperparams(name: str, args: argparse.Namespace) -> tuple[Any, dict
         and hyperparams.get("demonstrations") is None
     ):
         hyperparams["n_demo_episodes"] = args.demo_episodes
-    if (
-        args.sequence_length is not None
-        and name != PACKAGED_BASELINE
-        and issubclass(get_algo(source), recurrent_ppo.RecurrentPPO)
-    ):
-        hyperparams["sequence_length"] = args.sequence_length
+    # ours, not the reference: the models the --sequence-length / --policy-kwargs overrides apply to
+    ours = name != PACKAGED_BASELINE and issubclass(get_algo(source), recurrent_ppo.RecurrentPPO)
+    # read with getattr: the benchmarks that reuse this function pass only some of the options
+    sequence_length, policy_kwargs = (
+        getattr(args, "sequence_length", None),
+        getattr(args, "policy_kwargs", None),
+    )
+    if ours and sequence_length is not None:
+        hyperparams["sequence_length"] = sequence_length
+    if ours and policy_kwargs:
+        hyperparams["policy_kwargs"] = {
+            **(hyperparams.get("policy_kwargs") or {}),
+            **json.loads(policy_kwargs),
+        }
     if args.discriminator_kwargs and source in ADVERSARIAL_ALGOS:
         hyperparams["discriminator_kwargs"] = {
             **(hyperparams.get("discriminator_kwargs") or {}),
@@ -413,7 +421,15 @@ def main_packaged(args: argparse.Namespace) -> None:
     )
     overrides = {
         k: getattr(args, k)
-        for k in ("n_steps", "batch_size", "n_epochs", "demo_episodes", "max_steps", "sequence_length")
+        for k in (
+            "n_steps",
+            "batch_size",
+            "n_epochs",
+            "demo_episodes",
+            "max_steps",
+            "sequence_length",
+            "policy_kwargs",
+        )
     }
     overrides = {k: v for k, v in overrides.items() if v is not None}
     if overrides:
@@ -611,6 +627,12 @@ def parse_args() -> argparse.Namespace:
         "'{\"gradient_penalty_interval\": 1}'",
     )
     parser.add_argument(
+        "--policy-kwargs",
+        default=None,
+        help="--packaged: a JSON object merged into the policy_kwargs of the ppo_lstm / rirl / rirl_tuned "
+        'models (not recurrent_ppo_stock), e.g. \'{"shared_lstm": true, "enable_critic_lstm": false}\'',
+    )
+    parser.add_argument(
         "--sequence-length",
         type=int,
         default=None,
@@ -646,7 +668,7 @@ def parse_args() -> argparse.Namespace:
         unknown = [a for a in args.algos if a not in ALGO_NAMES]
         if unknown:
             parser.error(f"without --packaged choose from {', '.join(ALGO_NAMES)}; not {', '.join(unknown)}")
-        packaged_only = ["n_envs_list", "demo_episodes", "discriminator_kwargs"]
+        packaged_only = ["n_envs_list", "demo_episodes", "discriminator_kwargs", "policy_kwargs"]
         given = [f"--{k.replace('_', '-')}" for k in packaged_only if getattr(args, k) is not None]
         if args.no_subprocess:
             given.append("--no-subprocess")
