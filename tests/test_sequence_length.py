@@ -94,6 +94,29 @@ def test_sequences_are_cut_every_l_steps_and_start_from_the_stored_states(length
         assert sum(len(real_lengths(b)) for b in batches) > sum(len(real_lengths(b)) for b in stock)
 
 
+@pytest.mark.parametrize(
+    "layout",
+    [{"enable_critic_lstm": False}, {"shared_lstm": True, "enable_critic_lstm": False}],
+    ids=["no_critic_lstm", "shared"],
+)
+def test_the_cheaper_lstm_layouts_start_each_piece_from_its_stored_state(layout: dict) -> None:
+    # docs/performance.md's faster policies: one LSTM (shared, or the actor's only) with sequence_length
+    model = make_model(5)
+    model.policy_kwargs = {**SMALL_POLICY, **layout}
+    model._setup_model()
+    model = collected(model)
+    assert model.policy.lstm_critic is None and model.policy.shared_lstm == layout.get("shared_lstm", False)
+    set_random_seed(1)
+    for batch in model.rollout_buffer.get(48):
+        assert max(real_lengths(batch)) <= 5
+        values, log_prob, _ = model.policy.evaluate_actions(
+            batch.observations, batch.actions.long().flatten(), batch.lstm_states, batch.episode_starts
+        )
+        real = batch.mask > 1e-8
+        th.testing.assert_close(log_prob[real], batch.old_log_prob[real], atol=1e-5, rtol=1e-5)
+        th.testing.assert_close(values.flatten()[real], batch.old_values[real], atol=1e-5, rtol=1e-5)
+
+
 def test_a_length_of_n_steps_or_more_gives_sb3_contrib_s_minibatches() -> None:
     model = collected(make_model(N_STEPS))
     buffer = model.rollout_buffer
