@@ -104,17 +104,16 @@ def build_models(
     """(algorithm, policy) -> (model after its warm-up, its sequence_length settings)."""
     models: dict[tuple[str, str], tuple[Any, list[int | None]]] = {}
     for name in args.algos:
-        for policy, policy_kwargs in [(PACKAGED, None), *args.policies]:
-            args.policy_kwargs = policy_kwargs
-            model = build_packaged_model(name, make_env(args.env, n_envs, args.seed, args.max_steps), args)
+        for policy, policy_kwargs in [(PACKAGED, None), *args.policies]:  # the packaged policy first
+            options = argparse.Namespace(**{**vars(args), "policy_kwargs": policy_kwargs})
+            model = build_packaged_model(name, make_env(args.env, n_envs, args.seed, args.max_steps), options)
             recurrent = isinstance(model, RecurrentPPO)
-            if not recurrent and policy != PACKAGED:  # a memoryless model has no recurrent policy to vary
-                model.get_env().close()
-                continue
             if recurrent:
                 use_sequence_length(model, None)  # the option's buffer, before any data is in it
             model.learn(args.warmup * model.n_steps * n_envs)
             models[(name, policy)] = (model, [None, *args.lengths] if recurrent else [None])
+            if not recurrent:
+                break  # a memoryless model has no recurrent policy to vary
     return models
 
 

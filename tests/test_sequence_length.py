@@ -30,7 +30,12 @@ SMALL_POLICY = {"net_arch": {"pi": [16], "vf": [16]}, "lstm_hidden_size": 8}
 N_STEPS = 64
 
 
-def make_model(sequence_length: int | None = None, algo: type = RecurrentPPO, **kwargs) -> RecurrentPPO:
+def make_model(
+    sequence_length: int | None = None,
+    algo: type = RecurrentPPO,
+    policy_kwargs: dict = SMALL_POLICY,
+    **kwargs,
+) -> RecurrentPPO:
     """The test model; ``algo=ContribRecurrentPPO`` builds sb3-contrib's class (which has no option)."""
     if algo is RecurrentPPO:
         kwargs["sequence_length"] = sequence_length
@@ -41,7 +46,7 @@ def make_model(sequence_length: int | None = None, algo: type = RecurrentPPO, **
         n_steps=N_STEPS,
         batch_size=48,
         n_epochs=2,
-        policy_kwargs=SMALL_POLICY,
+        policy_kwargs=policy_kwargs,
         seed=0,
         device="cpu",
         **kwargs,
@@ -101,10 +106,7 @@ def test_sequences_are_cut_every_l_steps_and_start_from_the_stored_states(length
 )
 def test_the_cheaper_lstm_layouts_start_each_piece_from_its_stored_state(layout: dict) -> None:
     # docs/performance.md's faster policies: one LSTM (shared, or the actor's only) with sequence_length
-    model = make_model(5)
-    model.policy_kwargs = {**SMALL_POLICY, **layout}
-    model._setup_model()
-    model = collected(model)
+    model = collected(make_model(5, policy_kwargs={**SMALL_POLICY, **layout}))
     assert model.policy.lstm_critic is None and model.policy.shared_lstm == layout.get("shared_lstm", False)
     set_random_seed(1)
     for batch in model.rollout_buffer.get(48):
