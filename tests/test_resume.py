@@ -109,7 +109,10 @@ def test_compare_killed_after_a_checkpoint_continues_as_if_never_stopped(tmp_pat
     trained = report.read_rows(out / "runs.csv")
     assert [int(r["timesteps"]) for r in trained] == [8192]
     marker = (run / "trained.json").read_text()
-    assert '"resumed_from"' in marker and "Resuming" in (run / "train.log").read_text()
+    log = (run / "train.log").read_text()
+    assert '"resumed_from"' in marker and "Resuming" in log
+    # a line per checkpoint, before and after the kill, in the one log: the run's progress
+    assert "checkpoint at 512 of 8,192 steps (6.2 %)" in log and "checkpoint at 7,680 of 8,192 steps" in log
     assert not list(run.rglob("checkpoint*")), "a finished run keeps no checkpoint"
     columns = ("episode", "timesteps", "return", "length")
     ref_run = reference / "runs" / "ppo" / "seed_0"

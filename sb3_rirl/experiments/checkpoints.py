@@ -9,6 +9,7 @@ import copy
 import os
 import pickle
 import random
+import time
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -441,6 +442,13 @@ class ResumableCheckpoint(CheckpointCallback):
         data = cloudpickle.dumps(manifest)
         _replace_via_tmp(manifest_path, lambda tmp: Path(tmp).write_bytes(data))
         remove_stale_checkpoints(folder, {model_path.name, *([] if vec_path is None else [vec_path.name])})
-        if self.verbose >= 1:
-            print(f"Checkpoint at {model.num_timesteps} steps: {model_path}")
+        if (
+            self.verbose >= 1
+        ):  # one line per checkpoint: the progress of a long run (rirl compare's train.log)
+            steps, total = int(model.num_timesteps), int(model._total_timesteps)
+            print(
+                f"{time.strftime('%Y-%m-%d %H:%M:%S')} checkpoint at {steps:,} of {total:,} steps "
+                f"({100.0 * steps / max(total, 1):.1f} %), {manifest['wall_time_s']:.0f} s of training: {model_path}",
+                flush=True,
+            )
         return manifest_path

@@ -310,6 +310,9 @@ def train_and_evaluate(
         results = manager.setup_experiment()
         assert results is not None
         model, _ = results
+        for callback in manager.callbacks:  # train.log gets a line per checkpoint, the run's progress
+            if isinstance(callback, checkpoints.ResumableCheckpoint):
+                callback.verbose = 1
         if spec.eval_freq:
             manager.callbacks.append(
                 callbacks.EvaluationCurveCallback(
