@@ -56,7 +56,13 @@ from stable_baselines3.common.utils import (
     obs_as_tensor,
     update_learning_rate,
 )
-from stable_baselines3.common.vec_env import VecEnv, VecNormalize, VecTransposeImage, unwrap_vec_wrapper
+from stable_baselines3.common.vec_env import (
+    VecEnv,
+    VecFrameStack,
+    VecNormalize,
+    VecTransposeImage,
+    unwrap_vec_wrapper,
+)
 from torch import nn
 from torch.nn import functional as F
 
@@ -65,6 +71,7 @@ from sb3_rirl.common.host import HostAlgorithm
 from sb3_rirl.common.seeding import derive_seed, global_rng_preserved
 from sb3_rirl.common.utils import Observations, map_obs, masked_mean, number_in, positive_int
 from sb3_rirl.demos import Demonstrations, describe_space, record
+from sb3_rirl.demos.stacking import frame_stacked
 from sb3_rirl.demos.windows import Windows, sample_windows
 from sb3_rirl.networks.discriminator import (
     Discriminator,
@@ -88,6 +95,15 @@ __all__ = [
     "resolve_discriminator_class",
     "resolve_discriminator_kwargs",
 ]
+
+
+def _fits(demos: Demonstrations, env: VecEnv) -> bool:
+    """Whether ``demos`` match ``env``'s spaces."""
+    try:
+        demos.check_compatible(env)
+    except ValueError:
+        return False
+    return True
 
 
 def _log_d(logits: np.ndarray) -> np.ndarray:
@@ -639,8 +655,21 @@ class AdversarialMixin(HostAlgorithm):
 
     @staticmethod
     def _as_env_sees_them(demos: Demonstrations, env: VecEnv) -> Demonstrations:
-        """``demos`` checked against ``env``; channel-last image observations recorded on the raw env are
-        transposed as SB3's ``VecTransposeImage`` (which wraps image envs) transposes the env's."""
+        """``demos`` checked against ``env``; observations recorded on the env under a ``VecFrameStack``
+        (rl-zoo3's ``frame_stack``) are stacked as it stacks the env's, and channel-last image observations
+        recorded on the raw env are transposed as SB3's ``VecTransposeImage`` (which wraps image envs)
+        transposes the env's."""
+        frame_stack = unwrap_vec_wrapper(env, VecFrameStack)
+        if isinstance(frame_stack, VecFrameStack) and _fits(demos, frame_stack.venv):
+            normalize = unwrap_vec_wrapper(frame_stack.venv, VecNormalize)
+            if isinstance(normalize, VecNormalize) and normalize.norm_obs:
+                raise ValueError(
+                    "expert demonstrations under a VecFrameStack over a VecNormalize that normalises "
+                    "observations: the env stacks normalised observations, while the discriminator would "
+                    "normalise the expert's stacked ones with statistics of single observations. Use "
+                    "normalize: false with frame_stack (or norm_obs=False)"
+                )
+            demos = frame_stacked(demos, frame_stack)
         transpose = unwrap_vec_wrapper(env, VecTransposeImage)
         if not isinstance(transpose, VecTransposeImage):
             demos.check_compatible(env)
