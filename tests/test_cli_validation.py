@@ -49,6 +49,14 @@ def test_compare_refuses_repeated_algorithms_and_seeds(tmp_path, capsys, extra, 
     assert not (out / "runs").exists()
 
 
+def test_compare_refuses_frame_stack(tmp_path, capsys):
+    """Its test episodes run on unstacked envs: a frame-stacked policy could not be tested."""
+    out = tmp_path / "out"
+    assert cli.main([*COMPARE, "-params", "frame_stack:4", "--out", str(out)]) == 2
+    assert "frame_stack is not supported by rirl compare" in capsys.readouterr().err
+    assert not (out / "runs").exists()
+
+
 @pytest.mark.parametrize(("flag", "value"), [("--episodes", "0"), ("--n-envs", "0")])
 def test_evaluate_refuses_non_positive_counts(capsys, flag, value):
     with pytest.raises(SystemExit):

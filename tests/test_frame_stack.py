@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
 import pytest
 from adversarial_fixtures import (
@@ -12,9 +13,10 @@ from adversarial_fixtures import (
     cartpole_demos,
     cartpole_env,
 )
-from stable_baselines3.common.vec_env import VecFrameStack, VecNormalize
+from stable_baselines3.common.vec_env import DummyVecEnv, VecFrameStack, VecNormalize
 
 from sb3_rirl import IADRL, RIRL
+from sb3_rirl.demos import record
 from sb3_rirl.demos.stacking import frame_stacked
 
 N_STACK = 3
@@ -73,3 +75,25 @@ def test_frame_stack_over_normalised_observations_is_refused():
                   policy_kwargs=TINY_MLP_POLICY, discriminator_kwargs=TINY_MLP_D)  # fmt: skip
     with pytest.raises(ValueError, match="VecFrameStack over a VecNormalize"):
         model.learn(32)
+
+
+class TwoEntries(gym.Env):
+    """Observations (x, y) with x in [-1, 1] and y in [0, 1]: bounds that differ between entries."""
+
+    observation_space = gym.spaces.Box(np.array([-1.0, 0.0], np.float32), np.ones(2, np.float32))
+    action_space = gym.spaces.Discrete(2)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.array([-0.5, 0.5], np.float32), {}
+
+    def step(self, action):
+        return np.array([-0.5, 0.5], np.float32), 0.0, True, False, {}
+
+
+def test_bounds_that_stacking_misdescribes_are_named():
+    env = VecFrameStack(DummyVecEnv([TwoEntries]), 2)
+    demos = record(TwoEntries(), expert=lambda obs: 0, n_episodes=2, seed=0)
+    # SB3 declares the stacked low bound as [-1, -1, 0, 0]: x of the newest frame is checked against 0
+    with pytest.raises(ValueError, match="declares the bounds of stacked observations with np.repeat"):
+        frame_stacked(demos, env)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import copy
 
 import numpy as np
+from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecFrameStack
 from stable_baselines3.common.vec_env.stacked_observations import StackedObservations
 
@@ -60,12 +61,38 @@ def frame_stacked(demos: Demonstrations, frame_stack: VecFrameStack) -> Demonstr
     metadata = copy.deepcopy(demos.metadata)
     metadata["observation_space"] = describe_space(frame_stack.observation_space)
     metadata["frame_stack"] = int(n_stack)
-    return Demonstrations(
-        _concat(steps),
-        demos.actions,
-        demos.rewards,
-        demos.episode_lengths,
-        _concat(finals),
-        demos.infos,
-        metadata,
+    try:
+        return Demonstrations(
+            _concat(steps),
+            demos.actions,
+            demos.rewards,
+            demos.episode_lengths,
+            _concat(finals),
+            demos.infos,
+            metadata,
+        )
+    except ValueError as err:
+        if not _bounds_misdescribed(frame_stack.stacked_obs):
+            raise
+        raise ValueError(
+            f"the frame-stacked demonstrations fall outside the space VecFrameStack declares ({err}). SB3's "
+            "StackedObservations declares the bounds of stacked observations with np.repeat (each entry's bound "
+            f"{n_stack} times in a row) while it concatenates whole observations, so where the bounds differ "
+            "between entries the declared space does not describe the stacked data (the env's own stacked "
+            "observations included); frame stacking is not supported for such an observation space"
+        ) from err
+
+
+def _bounds_misdescribed(stacked: StackedObservations) -> bool:
+    """Whether ``stacked``'s declared bounds (np.repeat) differ from those of its data's layout (np.tile)."""
+    subs = getattr(stacked, "sub_stacked_observations", None)
+    if subs is not None:
+        return any(_bounds_misdescribed(sub) for sub in subs.values())
+    space, n, axis = stacked.observation_space, stacked.n_stack, stacked.repeat_axis
+    assert isinstance(space, spaces.Box), "StackedObservations stacks Box and Dict spaces"
+    reps = [1] * len(space.shape)
+    reps[axis] = n
+    return any(
+        not np.array_equal(np.repeat(bound, n, axis=axis), np.tile(bound, reps), equal_nan=True)
+        for bound in (space.low, space.high)
     )

@@ -514,6 +514,11 @@ def make_specs(
             if algo in zoo.ADVERSARIAL_ALGOS or k not in zoo.ADVERSARIAL_KEYS
         }
         zoo.translate_adversarial(algo, {**entry, **overrides})
+        if {**entry, **overrides}.get("frame_stack"):
+            raise ValueError(
+                f"{algo} on {env_id}: frame_stack is not supported by rirl compare, whose test episodes run "
+                "on unstacked envs; train with rirl train (rl-zoo3 stacks the frames there, and enjoy too)"
+            )
         budget = int(timesteps if timesteps is not None else entry["n_timesteps"])
         for seed in seed_list:
             specs.append(
