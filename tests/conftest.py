@@ -1,6 +1,8 @@
 """Shared test set-up: one torch thread (small networks are several times faster on 2 cores), shared envs."""
 
+import importlib
 import os
+from pathlib import Path
 
 os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")
 
@@ -21,3 +23,10 @@ def cartpole_dict_env():
         lambda: gym.wrappers.TransformObservation(gym.make("CartPole-v1"), lambda obs: {"x": obs}, space),
         n_envs=1,
     )
+
+
+@pytest.fixture
+def benchmark_module(monkeypatch):
+    """``import_module`` for the scripts of ``benchmarks/`` (the folder on ``sys.path`` for the test only)."""
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    return importlib.import_module

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 import rl_zoo3.import_envs  # noqa: F401  (registers CartPoleNoVel-v1)
@@ -11,15 +9,10 @@ from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_rirl.recurrent_ppo import RecurrentPPO
 
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
-
 
 @pytest.fixture
-def ablation(monkeypatch):
-    monkeypatch.syspath_prepend(str(BENCH))
-    import memory_ablation
-
-    return memory_ablation
+def ablation(benchmark_module):
+    return benchmark_module("memory_ablation")
 
 
 class Recorder:

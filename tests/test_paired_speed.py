@@ -2,19 +2,12 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
-
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
 
 
 @pytest.fixture
-def paired_speed(monkeypatch):
-    monkeypatch.syspath_prepend(str(BENCH))
-    import paired_speed
-
-    return paired_speed
+def paired_speed(benchmark_module):
+    return benchmark_module("paired_speed")
 
 
 def test_variants_parse(paired_speed):

@@ -13,8 +13,6 @@ import pytest
 
 from sb3_rirl.experiments import report
 
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
-
 
 def test_mean_interval_and_welch_against_hand_values():
     assert report.mean_interval([3.0]) == (3.0, 0.0)
@@ -54,9 +52,8 @@ def _monitor(root: Path, algo: str, seed: int, lengths: list[int]) -> None:
 
 
 @pytest.fixture
-def seed_table(monkeypatch):
-    monkeypatch.syspath_prepend(str(BENCH))
-    import seed_table
+def seed_table(monkeypatch, benchmark_module):
+    seed_table = benchmark_module("seed_table")
 
     def run(*argv: str) -> None:
         monkeypatch.setattr(sys, "argv", ["seed_table.py", *argv])

@@ -3,15 +3,11 @@ kick that ends a stall, and the slow steps (also counted for the expert by bench
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import gymnasium as gym
 import numpy as np
 import pytest
 
 import sb3_rirl  # noqa: F401  (registers the store ids)
-
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
 
 
 class _Constant:
@@ -25,11 +21,8 @@ class _Constant:
 
 
 @pytest.fixture
-def store_failures(monkeypatch):
-    monkeypatch.syspath_prepend(str(BENCH))
-    import store_failures
-
-    return store_failures
+def store_failures(benchmark_module):
+    return benchmark_module("store_failures")
 
 
 def test_driving_straight_into_a_wall_stalls_and_stop_at_stall_ends_the_episode(store_failures):
@@ -77,9 +70,8 @@ def test_stop_at_stall_and_kick_are_refused_together(store_failures):
         store_failures.main(["model.zip", "--kick", "2"])
 
 
-def test_expert_quality_counts_the_experts_turns_in_place(monkeypatch):
-    monkeypatch.syspath_prepend(str(BENCH))
-    import expert_quality
+def test_expert_quality_counts_the_experts_turns_in_place(benchmark_module):
+    expert_quality = benchmark_module("expert_quality")
 
     env = gym.make("RFIDStoreSmall-v0")
     episode = expert_quality.run_episode(env, seed=0, noise=0.0)

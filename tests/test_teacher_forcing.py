@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -11,15 +9,10 @@ import pytest
 import sb3_rirl  # noqa: F401  (registers the store ids)
 from sb3_rirl.experts import get_expert
 
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
-
 
 @pytest.fixture
-def teacher_forcing(monkeypatch):
-    monkeypatch.syspath_prepend(str(BENCH))
-    import teacher_forcing
-
-    return teacher_forcing
+def teacher_forcing(benchmark_module):
+    return benchmark_module("teacher_forcing")
 
 
 class _Constant:

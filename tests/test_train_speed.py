@@ -4,20 +4,15 @@ from __future__ import annotations
 
 import json
 import types
-from pathlib import Path
 
 import pytest
 
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
 ENV = "RFIDStoreMedium-v0"
 
 
 @pytest.fixture
-def train_speed(monkeypatch):
-    monkeypatch.syspath_prepend(str(BENCH))
-    import train_speed
-
-    return train_speed
+def train_speed(benchmark_module):
+    return benchmark_module("train_speed")
 
 
 def options(**overrides):

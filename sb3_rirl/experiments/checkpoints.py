@@ -442,9 +442,8 @@ class ResumableCheckpoint(CheckpointCallback):
         data = cloudpickle.dumps(manifest)
         _replace_via_tmp(manifest_path, lambda tmp: Path(tmp).write_bytes(data))
         remove_stale_checkpoints(folder, {model_path.name, *([] if vec_path is None else [vec_path.name])})
-        if (
-            self.verbose >= 1
-        ):  # one line per checkpoint: the progress of a long run (rirl compare's train.log)
+        # one line per checkpoint: the progress of a long run (rirl compare's train.log)
+        if self.verbose >= 1:
             steps, total = int(model.num_timesteps), int(model._total_timesteps)
             print(
                 f"{time.strftime('%Y-%m-%d %H:%M:%S')} checkpoint at {steps:,} of {total:,} steps "

@@ -513,8 +513,9 @@ def make_specs(
             for k, v in (params or {}).items()
             if algo in zoo.ADVERSARIAL_ALGOS or k not in zoo.ADVERSARIAL_KEYS
         }
-        zoo.translate_adversarial(algo, {**entry, **overrides})
-        if {**entry, **overrides}.get("frame_stack"):
+        merged = {**entry, **overrides}
+        zoo.translate_adversarial(algo, merged)
+        if merged.get("frame_stack"):
             raise ValueError(
                 f"{algo} on {env_id}: frame_stack is not supported by rirl compare, whose test episodes run "
                 "on unstacked envs; train with rirl train (rl-zoo3 stacks the frames there, and enjoy too)"
