@@ -16,6 +16,9 @@ policy still observes them, so its LSTM state runs on) and then hands control ba
 finishes once unstuck tells a stall that costs the episode from a policy that is lost anyway.
 Slow steps: those where the policy commands a speed below ``SLOW`` of v_max (turning in place, or
 creeping); a kick's steps count the policy's own command, not the kick's.
+Longer episodes: ``--max-steps N`` replays the test episodes with an episode limit of N steps in place of the
+preset's (the observation carries no clock, so the policy cannot tell) and also counts those finished within
+the preset's own limit: whether the unfinished episodes are slow ones or lost ones.
 Bumped steps: those whose observation carries the env's bump flag (the last move was blocked). On them the
 script records what the policy's *mean* action does (also when the episode is driven by sampled actions):
 back off (v < -``SLOW``), turn (|omega| > ``TURN``) or push on (the rest): whether the policy has learned
@@ -31,6 +34,7 @@ import numpy as np
 import torch as th
 
 import sb3_rirl.experiments.zoo as zoo
+from sb3_rirl.envs import get_config, make_env
 from sb3_rirl.experiments.args import int_at_least
 
 #: a commanded |v| below this fraction of v_max is a slow step
@@ -135,13 +139,16 @@ def main(argv: list[str] | None = None) -> None:
     )
     parser.add_argument("--kick-steps", type=int_at_least(1), default=10, help="steps of each kick")
     parser.add_argument("--progress", action="store_true", help="print one line per episode")
+    parser.add_argument(
+        "--max-steps", type=int_at_least(1), default=None, help="episode limit in place of the preset's"
+    )
     args = parser.parse_args(argv)
     if args.kick is not None and not -1.0 <= args.kick <= 1.0:
         parser.error(f"--kick: omega is a normalised action in [-1, 1], got {args.kick}")
     th.set_num_threads(1)
     zoo.register_envs()
     model = zoo.get_algo(args.algo).load(args.model, device="cpu")
-    env = gym.make(args.env)
+    env = make_env(args.env) if args.max_steps is None else make_env(args.env, max_steps=args.max_steps)
     rows = []
     for i in range(args.episodes):
         rows.append(
@@ -164,6 +171,15 @@ def main(argv: list[str] | None = None) -> None:
         f"{args.model}: {len(done)}/{len(rows)} finished",
         f"(median {np.median(done):.0f} steps)" if done else "",
     )
+    if args.max_steps is not None:
+        limit = get_config(args.env).max_steps
+        print(f"  finished within the preset's {limit} steps: {sum(s <= limit for s in done)}/{len(rows)}")
+        if done:
+            q = np.percentile(done, [10, 25, 50, 75, 90])
+            print(
+                "  steps of the finished episodes, percentiles 10/25/50/75/90: "
+                + " / ".join(f"{x:.0f}" for x in q)
+            )
     stalled = [r["stalled_at_step"] for r in rows if r["stalled_at_step"] >= 0]
     runs = np.array([r["longest_blocked_run"] for r in rows])
     print(

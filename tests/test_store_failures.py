@@ -106,3 +106,17 @@ def test_bumped_steps_record_what_the_mean_action_does_there(store_failures):
 )
 def test_recovery_kinds(store_failures, action, kind):
     assert store_failures.recovery(np.array(action)) == kind
+
+
+def test_max_steps_replays_the_episodes_under_a_longer_or_shorter_limit(store_failures, tmp_path, capsys):
+    from stable_baselines3 import PPO
+
+    model = PPO("MlpPolicy", gym.make("RFIDStoreSmall-v0"), n_steps=64, batch_size=64, seed=0, device="cpu")
+    model.save(tmp_path / "ppo.zip")
+    args = [str(tmp_path / "ppo.zip"), "--algo", "ppo", "--env", "RFIDStoreSmall-v0", "--episodes", "1"]
+    store_failures.main([*args, "--max-steps", "20", "--progress"])
+    out = capsys.readouterr().out
+    assert "'steps': 20.0" in out and "0/1 finished" in out  # an untrained policy, cut at 20 steps
+    assert "finished within the preset's 450 steps: 0/1" in out
+    with pytest.raises(SystemExit):
+        store_failures.main([*args, "--max-steps", "0"])
