@@ -85,6 +85,10 @@ def test_every_entry_constructs_its_model(algo, env_id):
 
         assert isinstance(model.env, VecCheckFinite)  # the non-finite check, then the monitor
         assert isinstance(model.env.venv, VecMonitor) and isinstance(model.env.venv.venv, StoreVecEnv)
+    if env_id == "RFIDStoreMedium-v0":  # rl-zoo3's linear schedule: 3e-4 at the start, 0 at the budget
+        assert model.lr_schedule(1.0) == pytest.approx(3e-4) and model.lr_schedule(0.0) == 0.0
+    elif env_id in STORE_IDS:  # the other presets keep the constant rate
+        assert model.lr_schedule(1.0) == model.lr_schedule(0.0) == pytest.approx(3e-4)
     entry = zoo.load_hyperparams(algo, env_id)
     if "mu" in entry:
         assert model.mu == pytest.approx(entry["mu"])

@@ -20,6 +20,8 @@ RFIDStoreSmall-v0: &store
 RFIDStoreMedium-v0:
   <<: *store
   n_timesteps: !!float 3e6
+  # rl-zoo3's linear schedule, 3e-4 falling to 0 at the budget (docs/results.md, "A decaying learning rate")
+  learning_rate: lin_3e-4
 
 RFIDStoreDynamic-v0:
   <<: *store
