@@ -77,6 +77,26 @@ def test_train_budget_check_leaves_other_flags_alone():
     check_budget(["--algo", "rirl"])
 
 
+@pytest.mark.parametrize(("param", "message"), [("gamma:1e3", "gamma must be in [0, 1], got 1000.0"),
+                                              ("gae_lambda:-0.5", "gae_lambda must be in [0, 1], got -0.5")])  # fmt: skip
+def test_train_refuses_a_discount_outside_0_1_before_training(tmp_path, capsys, param, message):
+    logs = tmp_path / "logs"
+    code = cli.main(["train", "--algo", "ppo", "--env", "CartPole-v1", "-f", str(logs), "-n", "64",
+                     "-params", param, "n_envs:1"])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1
+    assert not logs.exists() or not any(p.is_dir() for p in logs.rglob("*"))
+
+
+def test_errors_are_printed_on_one_line():
+    tensor_error = ValueError(
+        "Expected parameter logits to satisfy the constraint:\n  tensor([[nan, nan],\n [nan, nan]])"
+    )
+    assert cli.one_line(tensor_error) == "Expected parameter logits to satisfy the constraint: [...]"
+    assert cli.one_line(ValueError("gamma must be in [0, 1]")) == "gamma must be in [0, 1]"
+    assert cli.one_line(KeyError()) == "KeyError"
+
+
 def test_demos_knows_the_novel_twin_experts_and_refuses_to_overwrite(tmp_path, monkeypatch, capsys):
     from sb3_rirl.experiments import demos_cli
     from sb3_rirl.experts import twin

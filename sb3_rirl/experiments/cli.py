@@ -24,6 +24,13 @@ DELEGATED = {
 }
 
 
+def one_line(err: BaseException) -> str:
+    """An exception's message on one line: its first line, ``[...]`` marking what was cut (torch's
+    distribution errors, for one, print whole tensors)."""
+    lines = [line.strip() for line in str(err).strip().splitlines() if line.strip()]
+    return (lines[0] + (" [...]" if len(lines) > 1 else "")) if lines else type(err).__name__
+
+
 def _delegate(command: str, argv: list[str]) -> int:
     if command == "demos":
         from sb3_rirl.experiments import demos_cli
@@ -43,7 +50,7 @@ def _delegate(command: str, argv: list[str]) -> int:
         if os.environ.get("RIRL_TRACEBACK"):  # the full traceback, for debugging
             raise
         print(
-            f"rirl {command}: error: {type(err).__name__}: {err} (RIRL_TRACEBACK=1 shows where)",
+            f"rirl {command}: error: {type(err).__name__}: {one_line(err)} (RIRL_TRACEBACK=1 shows where)",
             file=sys.stderr,
         )
         return 2
@@ -389,7 +396,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         }
         return commands[args.command](args)
     except (ValueError, FileNotFoundError, FileExistsError, ImportError) as err:
-        print(f"rirl {args.command}: error: {err}", file=sys.stderr)
+        print(f"rirl {args.command}: error: {one_line(err)}", file=sys.stderr)
         return 2
 
 

@@ -92,6 +92,15 @@ ADVERSARIAL_KEYS = _adversarial_keys()
 REGISTERED_EXPERT_NAMES = ("scripted", "registered", "explorer")
 
 
+def check_discounts(hyperparams: dict[str, Any]) -> None:
+    """Refuse a ``gamma`` or ``gae_lambda`` outside [0, 1]: SB3 takes any number, and a discount above 1
+    makes the returns blow up into NaN actions many updates later, far from the cause."""
+    for key in ("gamma", "gae_lambda"):
+        value = hyperparams.get(key)
+        if isinstance(value, (int, float)) and not isinstance(value, bool) and not 0.0 <= value <= 1.0:
+            raise ValueError(f"{key} must be in [0, 1], got {value!r}")
+
+
 def translate_adversarial(algo: str, hyperparams: dict[str, Any]) -> dict[str, Any]:
     """Turn our YAML adversarial keys into constructor arguments (returns a new dict).
 
@@ -309,6 +318,7 @@ def _zoo_exp_manager() -> type[ZooExperimentManager]:
             super().hyperparameters_optimization()
 
         def _preprocess_hyperparams(self, hyperparams: dict[str, Any]):
+            check_discounts(hyperparams)
             result = super()._preprocess_hyperparams(translate_adversarial(self.algo, hyperparams))
             if self._resume is not None and int(self.n_timesteps) != self._resume["settings"]["n_timesteps"]:
                 raise ValueError(
@@ -623,6 +633,7 @@ def run_zoo(entry: str, argv: Sequence[str] | None = None, prog: str | None = No
 
 __all__ = [
     "ADVERSARIAL_ALGOS",
+    "check_discounts",
     "get_algo",
     "hyperparams_path",
     "load_hyperparams",
