@@ -25,8 +25,9 @@ DELEGATED = {
 
 
 def one_line(err: BaseException) -> str:
-    """An exception's message on one line: its first line, ``[...]`` marking what was cut (torch's
-    distribution errors, for one, print whole tensors)."""
+    """An exception's message on one line: its first line, ``[...]`` marking what was cut. For the errors of
+    the delegated rl-zoo3 commands, which come from SB3 and torch (a distribution error prints whole
+    tensors)."""
     lines = [line.strip() for line in str(err).strip().splitlines() if line.strip()]
     return (lines[0] + (" [...]" if len(lines) > 1 else "")) if lines else type(err).__name__
 
@@ -396,7 +397,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         }
         return commands[args.command](args)
     except (ValueError, FileNotFoundError, FileExistsError, ImportError) as err:
-        print(f"rirl {args.command}: error: {one_line(err)}", file=sys.stderr)
+        print(f"rirl {args.command}: error: {err}", file=sys.stderr)  # ours: may list what it names
         return 2
 
 
