@@ -97,7 +97,7 @@ def check_discounts(hyperparams: dict[str, Any]) -> None:
     makes the returns blow up into NaN actions many updates later, far from the cause."""
     for key in ("gamma", "gae_lambda"):
         value = hyperparams.get(key)
-        if isinstance(value, (int, float)) and not isinstance(value, bool) and not 0.0 <= value <= 1.0:
+        if isinstance(value, (int, float)) and not 0.0 <= value <= 1.0:  # NaN fails the range too
             raise ValueError(f"{key} must be in [0, 1], got {value!r}")
 
 
