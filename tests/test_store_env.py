@@ -318,6 +318,8 @@ def test_termination_without_truncation_when_all_tags_are_read() -> None:
         ({"odometry": "yes"}, "odometry"),
         ({"lidar_range": float("nan")}, "lidar_range"),
         ({"n_rackz": 3}, "n_rackz"),
+        ({"coverage_sectors": -1}, "coverage_sectors"),
+        ({"coverage_cell": 0.0}, "coverage_cell"),
     ],
 )
 def test_config_validation_names_the_field(overrides: dict, field: str) -> None:

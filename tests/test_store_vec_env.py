@@ -35,6 +35,12 @@ def _strip(info: dict) -> dict:
         # short episodes and one tiny rack: both terminations and truncations happen within the run
         (SMALL, {"max_steps": 40, "n_racks": 1, "tags_per_rack": 1, "room_size": 6.0, "n_obstacles": 0}),
         ("RFIDStoreDynamic-v0", {"max_steps": 25}),
+        # the coverage sensor, reset mid-run by the short episodes
+        (
+            SMALL,
+            {"max_steps": 40, "n_racks": 1, "tags_per_rack": 1, "room_size": 6.0, "n_obstacles": 0}
+            | {"coverage_sectors": 6},
+        ),
     ],
 )
 def test_batched_equals_dummy_vec_env_of_single_envs(env_id: str, overrides: dict) -> None:

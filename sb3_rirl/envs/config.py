@@ -61,6 +61,9 @@ class StoreConfig:
     read_range: float = 2.0
     read_p_max: float = 0.9
     odometry: bool = True
+    # coverage sensor (off by default: the paper's observation): the robot's own trail, egocentric
+    coverage_sectors: int = 0
+    coverage_cell: float = 1.0
     # reward and episode
     reward_new_tag: float = 10.0
     reward_collision: float = -1.0
@@ -90,7 +93,7 @@ class StoreConfig:
         positive = (
             "room_size", "rack_radius", "tags_per_rack", "obstacle_min_side", "shopper_radius",
             "layout_attempts", "grid_resolution", "robot_radius", "dt", "v_max", "phi_max", "n_rays",
-            "lidar_range", "read_range", "max_steps", "render_size",
+            "lidar_range", "read_range", "max_steps", "render_size", "coverage_cell",
         )  # fmt: skip
         for name in positive:
             if getattr(self, name) <= 0:
@@ -102,6 +105,7 @@ class StoreConfig:
             "clearance",
             "start_clearance",
             "shopper_min_speed",
+            "coverage_sectors",
         ):
             if getattr(self, name) < 0:
                 raise ValueError(f"StoreConfig.{name} must be >= 0, got {getattr(self, name)!r}")

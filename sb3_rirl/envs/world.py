@@ -12,6 +12,7 @@ its own generator.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -35,6 +36,7 @@ class ObservationLayout:
 
     n_rays: int
     odometry: bool
+    coverage_sectors: int = 0
 
     @property
     def lidar_distance(self) -> slice:
@@ -69,8 +71,22 @@ class ObservationLayout:
         return slice(self.bump + 1, self.bump + 1 + len(ODOMETRY_FIELDS))
 
     @property
+    def coverage(self) -> slice | None:
+        """Unscanned floor around the robot: ``2 * coverage_sectors`` shares, ring-major (near ring first).
+
+        Element ``r * S + s`` is the share of the floor cells in sector ``s`` (centred on the heading + 2*pi*s/S)
+        and ring ``r`` (near: < lidar_range / 2, far: < lidar_range) that the robot has never been within
+        ``read_range`` of in this episode (cells outside the room count as scanned; ``0.0`` where a
+        sector-ring holds no cell). The robot's own trail, so no privileged information.
+        """
+        if not self.coverage_sectors:
+            return None
+        start = self.bump + 1 + (len(ODOMETRY_FIELDS) if self.odometry else 0)
+        return slice(start, start + 2 * self.coverage_sectors)
+
+    @property
     def size(self) -> int:
-        return self.bump + 1 + (len(ODOMETRY_FIELDS) if self.odometry else 0)
+        return self.bump + 1 + (len(ODOMETRY_FIELDS) if self.odometry else 0) + 2 * self.coverage_sectors
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Elementwise (low, high) of the observation Box."""
@@ -150,7 +166,7 @@ class StoreWorld:
         self.n_envs = B = n_envs
         R, T, M, S = c.n_racks, c.tags_per_rack, c.n_obstacles, c.n_shoppers
         self.n_tags = N = R * T
-        self.obs_layout = ObservationLayout(c.n_rays, c.odometry)
+        self.obs_layout = ObservationLayout(c.n_rays, c.odometry, c.coverage_sectors)
         low, high = self.obs_layout.bounds()
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
         ang = 2 * np.pi * np.arange(c.n_rays) / c.n_rays
@@ -177,6 +193,8 @@ class StoreWorld:
         self.repeat_reads = z(B, dtype=np.int64)
         self.lidar_t = np.full((B, c.n_rays), c.lidar_range)
         self.lidar_cls = z((B, c.n_rays), dtype=np.int64)  # 0 = none, 1 + index into LIDAR_CLASSES
+        if c.coverage_sectors:
+            self._coverage = _CoverageGrid(c, B)
 
     # ------------------------------------------------------------------ reset
     def reset_env(self, i: int, rng: np.random.Generator, layout: Layout | None = None) -> None:
@@ -206,6 +224,8 @@ class StoreWorld:
         self.bump[i] = False
         self.new_reads[i] = self.repeat_reads[i] = 0
         self._lidar(np.array([i]))
+        if c.coverage_sectors:
+            self._coverage.reset(i, self.x[i], self.y[i])
 
     # ------------------------------------------------------------------ step
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -231,6 +251,8 @@ class StoreWorld:
             self._move_shoppers()
         new = self._read_tags()
         self._lidar(None)
+        if c.coverage_sectors:
+            self._coverage.mark(self.x, self.y)
         rewards = c.reward_new_tag * new + c.reward_collision * blocked + c.reward_step
         terminated = self.n_read == self.n_tags
         truncated = self.steps >= c.max_steps
@@ -384,6 +406,8 @@ class StoreWorld:
             out[:, o + 3] = np.cos(rel)
             out[:, o + 4] = self.v_exec[sel] / c.v_max
             out[:, o + 5] = self.omega[sel] / c.phi_max
+        if lay.coverage is not None:
+            out[:, lay.coverage] = self._coverage.observe(sel, self.x[sel], self.y[sel], self.theta[sel])
         return out
 
     def _info(self, n_read: int, collisions: int) -> dict[str, Any]:
@@ -430,6 +454,61 @@ class StoreWorld:
             step=int(self.steps[i]),
             max_steps=c.max_steps,
         )
+
+
+class _CoverageGrid:
+    """Which cells (side ``coverage_cell``) of each store the robot has passed within ``read_range`` of."""
+
+    def __init__(self, c: StoreConfig, n_envs: int) -> None:
+        self.cell, self.read_range, self.reach = c.coverage_cell, c.read_range, c.lidar_range
+        self.n = int(math.ceil(c.room_size / c.coverage_cell))
+        self.n_sectors = c.coverage_sectors
+        self.scanned = np.zeros((n_envs, self.n, self.n), dtype=bool)
+        self._mark_offsets = self._offsets(c.read_range)
+        self._view_offsets = self._offsets(c.lidar_range)
+
+    def _offsets(self, radius: float) -> np.ndarray:
+        """Integer cell offsets (K, 2) around the robot's cell that can hold a centre within ``radius``."""
+        k = int(math.ceil(radius / self.cell)) + 1
+        d = np.arange(-k, k + 1)
+        return np.stack(np.meshgrid(d, d, indexing="ij"), axis=-1).reshape(-1, 2)
+
+    def _cells(self, x: np.ndarray, y: np.ndarray, offsets: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Cell indices (n, K) around each robot, their centres' offsets from it and whether they are in the room."""
+        i = np.floor(x / self.cell).astype(np.int64)[:, None] + offsets[None, :, 0]
+        j = np.floor(y / self.cell).astype(np.int64)[:, None] + offsets[None, :, 1]
+        dx, dy = (i + 0.5) * self.cell - x[:, None], (j + 0.5) * self.cell - y[:, None]
+        inside = (i >= 0) & (i < self.n) & (j >= 0) & (j < self.n)
+        return np.clip(i, 0, self.n - 1), np.clip(j, 0, self.n - 1), dx, dy, inside
+
+    def reset(self, i: int, x: float, y: float) -> None:
+        self.scanned[i] = False
+        self._mark_rows(np.array([i]), np.array([x]), np.array([y]))
+
+    def mark(self, x: np.ndarray, y: np.ndarray) -> None:
+        self._mark_rows(np.arange(len(x)), x, y)
+
+    def _mark_rows(self, rows: np.ndarray, x: np.ndarray, y: np.ndarray) -> None:
+        i, j, dx, dy, inside = self._cells(x, y, self._mark_offsets)
+        hit = inside & (dx * dx + dy * dy < self.read_range**2)
+        b = np.broadcast_to(rows[:, None], hit.shape)
+        self.scanned[b[hit], i[hit], j[hit]] = True
+
+    def observe(self, sel: Any, x: np.ndarray, y: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        """The coverage block (n, 2 * S) of the stores ``sel`` at poses ``(x, y, theta)``."""
+        S, n = self.n_sectors, len(x)
+        i, j, dx, dy, inside = self._cells(x, y, self._view_offsets)
+        d2 = dx * dx + dy * dy
+        seen = d2 < self.reach**2
+        ring = (d2 >= (self.reach / 2) ** 2).astype(np.int64)
+        rel = np.arctan2(dy, dx) - theta[:, None] + np.pi / S  # sector 0 centred on the heading
+        sector = np.floor(np.mod(rel, 2 * np.pi) / (2 * np.pi / S)).astype(np.int64) % S
+        rows = np.arange(n)[:, None] if isinstance(sel, slice) else np.asarray(sel)[:, None]
+        unscanned = inside & ~self.scanned[np.broadcast_to(rows, i.shape), i, j]
+        bins = (np.arange(n)[:, None] * 2 * S + ring * S + sector)[seen]
+        total = np.bincount(bins, minlength=n * 2 * S)
+        left = np.bincount(bins, weights=unscanned[seen], minlength=n * 2 * S)
+        return (left / np.maximum(total, 1)).reshape(n, 2 * S)
 
 
 def _wrap(theta: np.ndarray) -> np.ndarray:

@@ -95,6 +95,7 @@ class StoreConstants:
     v_max: float
     phi_max: float
     odometry: bool
+    coverage_sectors: int = 0
 
     @classmethod
     def from_config(cls, config: StoreConfig | str) -> StoreConstants:
@@ -114,6 +115,7 @@ class StoreConstants:
             v_max=c.v_max,
             phi_max=c.phi_max,
             odometry=c.odometry,
+            coverage_sectors=c.coverage_sectors,
         )
 
 
@@ -212,7 +214,7 @@ class ExplorerController:
     def __init__(self, constants: StoreConstants, params: ExplorerParams | None = None) -> None:
         self.c = c = constants
         self.p = p = params or ExplorerParams()
-        self.obs_layout = ObservationLayout(c.n_rays, c.odometry)
+        self.obs_layout = ObservationLayout(c.n_rays, c.odometry, c.coverage_sectors)
         h = p.cell
         half = int(math.ceil((c.room_size * math.sqrt(2.0) + 1.0) / h))
         self.n = 2 * half
@@ -1040,7 +1042,9 @@ class ExplorerExpert:
         self.seed = seed
         self.rng = np.random.default_rng(seed)
         self.batched = batched
-        self.obs_size = ObservationLayout(self.constants.n_rays, self.constants.odometry).size
+        self.obs_size = ObservationLayout(
+            self.constants.n_rays, self.constants.odometry, self.constants.coverage_sectors
+        ).size
         self.controllers = [ExplorerController(self.constants, self.params) for _ in range(n_envs)]
 
     def reset(self) -> None:
