@@ -9,6 +9,7 @@ with other jobs the CPU-time figure is the better estimate of the speed on a ded
 
     python benchmarks/env_speed.py                       # all presets, 2000 steps per run
     python benchmarks/env_speed.py --presets RFIDStore-v0 --steps 5000 --batch-sizes 1 16 64
+    python benchmarks/env_speed.py --presets RFIDStoreMedium-v0 --env-kwargs coverage_sectors:8   # with a sensor
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from __future__ import annotations
 import argparse
 import time
 from collections.abc import Callable
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -24,6 +26,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 import sb3_rirl  # noqa: F401  (registers the ids)
 from sb3_rirl.envs import ENV_IDS, make_store_vec_env
 from sb3_rirl.envs.racetrack import ENV_ID as RACETRACK_ID
+from sb3_rirl.experiments.args import add_env_kwargs
 
 TIMED_IDS = [*sorted(ENV_IDS), RACETRACK_ID]
 
@@ -39,9 +42,9 @@ def _time(run: Callable[[], None], repeats: int) -> tuple[float, float]:
     return min(wall), min(cpu)
 
 
-def single_env(env_id: str, steps: int, repeats: int) -> tuple[float, float]:
-    """us per step of ``gym.make(env_id)`` (with gymnasium's default wrappers)."""
-    env = gym.make(env_id)
+def single_env(env_id: str, steps: int, repeats: int, **kwargs: Any) -> tuple[float, float]:
+    """us per step of ``gym.make(env_id, **kwargs)`` (with gymnasium's default wrappers)."""
+    env = gym.make(env_id, **kwargs)
     env.reset(seed=0)
     actions = np.random.default_rng(0).uniform(-1, 1, size=(steps, 2)).astype(np.float32)
 
@@ -82,7 +85,9 @@ def main() -> None:
     parser.add_argument(
         "--dummy", type=int, default=16, help="also time a DummyVecEnv of this many envs (0: skip)"
     )
+    add_env_kwargs(parser)
     args = parser.parse_args()
+    kw = args.env_kwargs or {}
     unknown = [p for p in args.presets if p not in TIMED_IDS]
     if unknown:
         parser.error(f"unknown presets {unknown}; choose from {TIMED_IDS}")
@@ -90,12 +95,12 @@ def main() -> None:
     print("us per env-step (best of --repeats runs); env-steps/s from the CPU time")
     print(f"{'preset':22s} {'what':24s} {'wall us':>9s} {'CPU us':>9s} {'env-steps/s':>12s}")
     for env_id in args.presets:
-        rows = [("single env (gym.make)", single_env(env_id, args.steps, args.repeats))]
+        rows = [("single env (gym.make)", single_env(env_id, args.steps, args.repeats, **kw))]
         for b in args.batch_sizes if env_id in ENV_IDS else []:
-            venv = make_store_vec_env(env_id, b, seed=0)
+            venv = make_store_vec_env(env_id, b, seed=0, **kw)
             rows.append((f"StoreVecEnv B={b}", vec_env(venv, max(args.steps // b, 50), args.repeats)))
         if args.dummy and env_id in ENV_IDS:
-            dummy = DummyVecEnv([lambda env_id=env_id: gym.make(env_id)] * args.dummy)
+            dummy = DummyVecEnv([lambda env_id=env_id: gym.make(env_id, **kw)] * args.dummy)
             rows.append(
                 (
                     f"DummyVecEnv x{args.dummy}",

@@ -76,3 +76,15 @@ def test_default_observation_is_unchanged_and_reset_clears_the_trail() -> None:
         env.step(np.array([1.0, 0.3], dtype=np.float32))
     b, _ = env.reset(seed=1)
     np.testing.assert_array_equal(a, b)
+
+
+def test_demonstrations_are_recorded_with_the_sensor() -> None:
+    from sb3_rirl.envs import make_store_vec_env
+    from sb3_rirl.iadrl import IADRL
+
+    env = make_store_vec_env("RFIDStoreSmall-v0", n_envs=2, seed=0, coverage_sectors=4)
+    model = IADRL("MlpPolicy", env, n_demo_episodes=1, n_steps=32, batch_size=32, n_epochs=1, seed=0)
+    model.learn(64)
+    demos = model.expert_demonstrations
+    assert demos is not None and demos.observations.shape[1:] == (OBS_SIZE + 8,)
+    assert demos.metadata["env_kwargs"]["coverage_sectors"] == 4

@@ -457,57 +457,65 @@ class StoreWorld:
 
 
 class _CoverageGrid:
-    """Which cells (side ``coverage_cell``) of each store the robot has passed within ``read_range`` of."""
+    """Which cells (side ``coverage_cell``) of each store the robot has passed within ``read_range`` of.
+
+    The grid is padded with cells that count as scanned (outside the room), wide enough that every cell
+    within ``lidar_range`` of a robot in the room is an index into it.
+    """
 
     def __init__(self, c: StoreConfig, n_envs: int) -> None:
         self.cell, self.read_range, self.reach = c.coverage_cell, c.read_range, c.lidar_range
-        self.n = int(math.ceil(c.room_size / c.coverage_cell))
         self.n_sectors = c.coverage_sectors
-        self.scanned = np.zeros((n_envs, self.n, self.n), dtype=bool)
+        n = int(math.ceil(c.room_size / c.coverage_cell))
+        self.pad = int(math.ceil(max(c.lidar_range, c.read_range) / c.coverage_cell)) + 1
+        self.side = n + 2 * self.pad
+        self.room = np.zeros((self.side, self.side), dtype=bool)
+        self.room[self.pad : self.pad + n, self.pad : self.pad + n] = True
+        self.scanned = np.empty((n_envs, self.side * self.side), dtype=bool)
+        self.scanned[:] = ~self.room.reshape(-1)
         self._mark_offsets = self._offsets(c.read_range)
         self._view_offsets = self._offsets(c.lidar_range)
 
     def _offsets(self, radius: float) -> np.ndarray:
-        """Integer cell offsets (K, 2) around the robot's cell that can hold a centre within ``radius``."""
+        """Cell offsets (K, 2) from the robot's cell whose centre can lie within ``radius`` of the robot."""
         k = int(math.ceil(radius / self.cell)) + 1
-        d = np.arange(-k, k + 1)
-        return np.stack(np.meshgrid(d, d, indexing="ij"), axis=-1).reshape(-1, 2)
+        d = np.stack(np.meshgrid(np.arange(-k, k + 1), np.arange(-k, k + 1), indexing="ij"), -1).reshape(
+            -1, 2
+        )
+        nearest = np.maximum(np.abs(d) - 0.5, 0.0) * self.cell  # closest any point of the robot's cell gets
+        return d[np.hypot(nearest[:, 0], nearest[:, 1]) < radius]
 
     def _cells(self, x: np.ndarray, y: np.ndarray, offsets: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Cell indices (n, K) around each robot, their centres' offsets from it and whether they are in the room."""
+        """Flat grid indices (n, K) of the cells at ``offsets`` and their centres' offsets from each robot."""
         i = np.floor(x / self.cell).astype(np.int64)[:, None] + offsets[None, :, 0]
         j = np.floor(y / self.cell).astype(np.int64)[:, None] + offsets[None, :, 1]
         dx, dy = (i + 0.5) * self.cell - x[:, None], (j + 0.5) * self.cell - y[:, None]
-        inside = (i >= 0) & (i < self.n) & (j >= 0) & (j < self.n)
-        return np.clip(i, 0, self.n - 1), np.clip(j, 0, self.n - 1), dx, dy, inside
+        return (i + self.pad) * self.side + (j + self.pad), dx, dy
 
     def reset(self, i: int, x: float, y: float) -> None:
-        self.scanned[i] = False
+        self.scanned[i] = ~self.room.reshape(-1)
         self._mark_rows(np.array([i]), np.array([x]), np.array([y]))
 
     def mark(self, x: np.ndarray, y: np.ndarray) -> None:
         self._mark_rows(np.arange(len(x)), x, y)
 
     def _mark_rows(self, rows: np.ndarray, x: np.ndarray, y: np.ndarray) -> None:
-        i, j, dx, dy, inside = self._cells(x, y, self._mark_offsets)
-        hit = inside & (dx * dx + dy * dy < self.read_range**2)
-        b = np.broadcast_to(rows[:, None], hit.shape)
-        self.scanned[b[hit], i[hit], j[hit]] = True
+        flat, dx, dy = self._cells(x, y, self._mark_offsets)
+        hit = dx * dx + dy * dy < self.read_range**2
+        self.scanned[np.broadcast_to(rows[:, None], hit.shape)[hit], flat[hit]] = True
 
     def observe(self, sel: Any, x: np.ndarray, y: np.ndarray, theta: np.ndarray) -> np.ndarray:
         """The coverage block (n, 2 * S) of the stores ``sel`` at poses ``(x, y, theta)``."""
         S, n = self.n_sectors, len(x)
-        i, j, dx, dy, inside = self._cells(x, y, self._view_offsets)
+        flat, dx, dy = self._cells(x, y, self._view_offsets)
         d2 = dx * dx + dy * dy
-        seen = d2 < self.reach**2
-        ring = (d2 >= (self.reach / 2) ** 2).astype(np.int64)
         rel = np.arctan2(dy, dx) - theta[:, None] + np.pi / S  # sector 0 centred on the heading
         sector = np.floor(np.mod(rel, 2 * np.pi) / (2 * np.pi / S)).astype(np.int64) % S
-        rows = np.arange(n)[:, None] if isinstance(sel, slice) else np.asarray(sel)[:, None]
-        unscanned = inside & ~self.scanned[np.broadcast_to(rows, i.shape), i, j]
-        bins = (np.arange(n)[:, None] * 2 * S + ring * S + sector)[seen]
-        total = np.bincount(bins, minlength=n * 2 * S)
-        left = np.bincount(bins, weights=unscanned[seen], minlength=n * 2 * S)
+        bins = np.arange(n)[:, None] * (2 * S) + (d2 >= (self.reach / 2) ** 2) * S + sector
+        seen = d2 < self.reach**2
+        unscanned = ~np.take_along_axis(self.scanned[sel], flat, axis=1)
+        total = np.bincount(bins[seen], minlength=n * 2 * S)
+        left = np.bincount(bins[seen & unscanned], minlength=n * 2 * S)
         return (left / np.maximum(total, 1)).reshape(n, 2 * S)
 
 
