@@ -18,7 +18,9 @@ Slow steps: those where the policy commands a speed below ``SLOW`` of v_max (tur
 creeping); a kick's steps count the policy's own command, not the kick's.
 Longer episodes: ``--max-steps N`` replays the test episodes with an episode limit of N steps in place of the
 preset's (the observation carries no clock, so the policy cannot tell) and also counts those finished within
-the preset's own limit: whether the unfinished episodes are slow ones or lost ones.
+the preset's own limit: whether the unfinished episodes are slow ones or lost ones. ``--env-kwargs``: the env
+kwargs the model was trained with (e.g. ``coverage_sectors:8``); a model whose observation does not fit the
+env is refused with both shapes.
 Bumped steps: those whose observation carries the env's bump flag (the last move was blocked). On them the
 script records what the policy's *mean* action does (also when the episode is driven by sampled actions):
 back off (v < -``SLOW``), turn (|omega| > ``TURN``) or push on (the rest): whether the policy has learned
@@ -35,7 +37,7 @@ import torch as th
 
 import sb3_rirl.experiments.zoo as zoo
 from sb3_rirl.envs import get_config, make_env
-from sb3_rirl.experiments.args import int_at_least
+from sb3_rirl.experiments.args import add_env_kwargs, int_at_least
 
 #: a commanded |v| below this fraction of v_max is a slow step
 SLOW = 0.05
@@ -142,13 +144,22 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--max-steps", type=int_at_least(1), default=None, help="episode limit in place of the preset's"
     )
+    add_env_kwargs(parser)
     args = parser.parse_args(argv)
     if args.kick is not None and not -1.0 <= args.kick <= 1.0:
         parser.error(f"--kick: omega is a normalised action in [-1, 1], got {args.kick}")
     th.set_num_threads(1)
     zoo.register_envs()
     model = zoo.get_algo(args.algo).load(args.model, device="cpu")
-    env = make_env(args.env) if args.max_steps is None else make_env(args.env, max_steps=args.max_steps)
+    kwargs = dict(args.env_kwargs or {})
+    if args.max_steps is not None:
+        kwargs["max_steps"] = args.max_steps
+    env = make_env(args.env, **kwargs)
+    if model.observation_space.shape != env.observation_space.shape:
+        parser.error(
+            f"the model observes shape {model.observation_space.shape}, {args.env} with env kwargs {kwargs} "
+            f"gives {env.observation_space.shape}: pass the env kwargs it was trained with (--env-kwargs)"
+        )
     rows = []
     for i in range(args.episodes):
         rows.append(
@@ -172,7 +183,7 @@ def main(argv: list[str] | None = None) -> None:
         f"(median {np.median(done):.0f} steps)" if done else "",
     )
     if args.max_steps is not None:
-        limit = get_config(args.env).max_steps
+        limit = get_config(args.env, **(args.env_kwargs or {})).max_steps
         print(f"  finished within the preset's {limit} steps: {sum(s <= limit for s in done)}/{len(rows)}")
         if done:
             q = np.percentile(done, [10, 25, 50, 75, 90])

@@ -120,3 +120,16 @@ def test_max_steps_replays_the_episodes_under_a_longer_or_shorter_limit(store_fa
     assert "finished within the preset's 450 steps: 0/1" in out
     with pytest.raises(SystemExit):
         store_failures.main([*args, "--max-steps", "0"])
+
+
+def test_env_kwargs_rebuild_the_trained_observation_and_a_mismatch_is_named(store_failures, tmp_path, capsys):
+    from stable_baselines3 import PPO
+
+    env = gym.make("RFIDStoreSmall-v0", coverage_sectors=4)
+    PPO("MlpPolicy", env, n_steps=64, batch_size=64, seed=0, device="cpu").save(tmp_path / "ppo.zip")
+    args = [str(tmp_path / "ppo.zip"), "--algo", "ppo", "--env", "RFIDStoreSmall-v0", "--episodes", "1"]
+    store_failures.main([*args, "--max-steps", "10", "--env-kwargs", "coverage_sectors:4"])
+    assert "0/1 finished" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        store_failures.main([*args, "--max-steps", "10"])
+    assert "observes shape (177,)" in capsys.readouterr().err
