@@ -5,7 +5,7 @@ Each ``LABEL=FOLDER:ALGO`` adds the seeds of ``ALGO`` in a compare folder to ``L
 pool the seeds of several folders). A seed's value is read from the folder's ``evaluation.csv`` (its final
 test; ``--metric finished`` is the full-scan %, any other numeric column its mean over the test episodes;
 ``ALGO@best``: the test of its best models on validation, ``evaluation_best.csv`` of ``--best-episodes``),
-or, with ``--metric train_finished``, from its Monitor file(s): the % of the training episodes that ended
+or, with ``--metric train_finished``, from its Monitor file(s) (or its ``training.csv``): the % of the training episodes that ended
 in ``(--from, --to]`` env steps before ``--limit`` steps (on the store an episode ends early only by scanning
 every tag).
 
@@ -23,7 +23,7 @@ from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
-from training_finish_rate import read_monitor
+from training_finish_rate import seed_episodes
 
 from sb3_rirl.experiments import evaluation, report
 
@@ -55,13 +55,10 @@ def training_values(folder: Path, algo: str, limit: int, low: int, high: int) ->
     """``{("training", seed): %}`` of ``algo``'s training episodes ending in ``(low, high]`` env steps
     that finished before ``limit`` steps."""
     out = {}
-    for run in sorted({p.parent for p in folder.glob(f"runs/{algo}/seed_*/zoo/{algo}/*/*monitor.csv")}):
-        lengths, ends = read_monitor(run)
+    for seed, (lengths, ends) in seed_episodes(folder, algo).items():
         inside = (ends > low) & (ends <= high)
         if inside.any():
-            out[("training", int(run.parents[2].name.split("_")[1]))] = 100.0 * float(
-                np.mean(lengths[inside] < limit)
-            )
+            out[("training", seed)] = 100.0 * float(np.mean(lengths[inside] < limit))
     return out
 
 

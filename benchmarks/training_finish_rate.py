@@ -2,7 +2,8 @@
 
 A smoother signal than 20-episode curve points on the store, where an episode ends early only by scanning
 every tag: each ``LABEL=FOLDER:ALGO`` reads the Monitor file(s) of every seed of ``ALGO`` in a ``rirl
-compare`` folder (finished or not) and prints, per bin of ``--bin`` env steps, the percentage of the
+compare`` folder (finished or not; a folder without them, such as the artefacts copied to ``docs/results/``,
+is read from its merged ``training.csv``) and prints, per bin of ``--bin`` env steps, the percentage of the
 episodes that ended before ``--limit`` steps (and how many episodes the bin holds).
 
     python benchmarks/training_finish_rate.py --limit 1650 --bin 500000 \\
@@ -12,6 +13,8 @@ episodes that ended before ``--limit`` steps (and how many episodes the bin hold
 from __future__ import annotations
 
 import argparse
+import csv
+from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +28,29 @@ def read_monitor(folder: Path) -> tuple[np.ndarray, np.ndarray]:
     return lengths, np.cumsum(lengths)
 
 
+def seed_episodes(folder: Path, algo: str) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """``{seed: (lengths, ends)}`` of ``algo``'s training episodes in a compare folder: from its Monitor
+    files, or from its merged ``training.csv`` (same order and step count) where there are none."""
+    runs = sorted({p.parent for p in folder.glob(f"runs/{algo}/seed_*/zoo/{algo}/*/*monitor.csv")})
+    if runs:
+        return {int(run.parents[2].name.split("_")[1]): read_monitor(run) for run in runs}
+    merged = folder / "training.csv"
+    if not merged.is_file():
+        raise SystemExit(f"{folder}: no monitor.csv of {algo!r} and no training.csv")
+    rows: dict[int, list[tuple[int, int]]] = defaultdict(list)
+    with open(merged, newline="") as f:
+        for row in csv.DictReader(f):
+            if row["algo"] == algo:
+                rows[int(row["train_seed"])].append((int(row["length"]), int(row["timesteps"])))
+    if not rows:
+        raise SystemExit(f"{merged} holds no episodes of {algo!r}")
+    out = {}
+    for seed, pairs in rows.items():
+        table = np.array(pairs, dtype=np.int64)
+        out[seed] = (table[:, 0], table[:, 1])
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -36,12 +62,7 @@ def main() -> None:
     for item in args.runs:
         label, _, target = item.partition("=")
         folder, _, algo = target.partition(":")
-        runs = sorted({p.parent for p in Path(folder).glob(f"runs/{algo}/seed_*/zoo/{algo}/*/*monitor.csv")})
-        if not runs:
-            raise SystemExit(f"no monitor.csv for {item}")
-        for run in runs:
-            seed = run.parents[2].name
-            lengths, ends = read_monitor(run)
+        for seed, (lengths, ends) in sorted(seed_episodes(Path(folder), algo).items()):
             cells = []
             for low in range(0, int(ends[-1]), args.bin):
                 inside = (ends > low) & (ends <= low + args.bin)
@@ -50,7 +71,7 @@ def main() -> None:
                     cells.append(
                         f"{low // 1000}-{(low + args.bin) // 1000}k: {share:.1f} % ({int(inside.sum())})"
                     )
-            print(f"{label} ({seed}): " + " | ".join(cells))
+            print(f"{label} (seed_{seed}): " + " | ".join(cells))
 
 
 if __name__ == "__main__":

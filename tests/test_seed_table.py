@@ -96,6 +96,44 @@ def test_training_finish_rate_counts_the_episodes_ending_in_the_window(tmp_path,
     assert "| R | 0, 1 | 33.3 ± 423.5 (66.7 / 0.0) |" in capsys.readouterr().out
 
 
+def test_training_csv_stands_in_for_the_monitors_of_copied_artefacts(tmp_path, seed_table, capsys):
+    import shutil
+
+    from sb3_rirl.experiments.compare import read_monitor
+
+    root = tmp_path / "cmp"
+    root.mkdir()
+    _monitor(root, "rirl", 0, [100, 40, 100, 40, 40])
+    _monitor(root, "rirl", 1, [100, 100, 100, 100])
+    argv = (
+        "--metric",
+        "train_finished",
+        "--limit",
+        "100",
+        "--from",
+        "100",
+        "--to",
+        "300",
+        "--runs",
+        f"R={root}:rirl",
+    )
+    seed_table(*argv)
+    from_monitors = capsys.readouterr().out
+    with open(root / "training.csv", "w", newline="") as f:  # as rirl compare merges them
+        writer = csv.DictWriter(
+            f, fieldnames=["algo", "train_seed", "episode", "timesteps", "return", "length", "time"]
+        )
+        writer.writeheader()
+        for seed in (0, 1):
+            for e in read_monitor(root / "runs" / "rirl" / f"seed_{seed}" / "zoo" / "rirl" / "Env-v0_1"):
+                writer.writerow({"algo": "rirl", "train_seed": seed, **e})
+    shutil.rmtree(root / "runs")
+    seed_table(*argv)
+    assert capsys.readouterr().out == from_monitors and "(66.7 / 0.0)" in from_monitors
+    with pytest.raises(SystemExit, match="holds no episodes of 'iadrl'"):
+        seed_table(*argv[:-1], f"R={root}:iadrl")
+
+
 def test_bad_runs_are_named(tmp_path, seed_table):
     a = _compare_folder(tmp_path / "a", "rirl", {("stochastic", 0): [True]})
     with pytest.raises(SystemExit, match="seed 0 of 'R' is already in another folder"):
