@@ -173,6 +173,8 @@ class DiscriminatorConfig:
         ``window_length // 4``
     :param input_noise: standard deviation of Gaussian noise added to D's inputs (features) in training
         (a regulariser: 0 disables it)
+    :param observation_slice: ``(start, stop)``: D sees only the flat observation features ``[start, stop)``,
+        e.g. ``(0, 169)`` keeps the store's coverage sensor from D; ``None``: every feature
     """
 
     net_arch: tuple[int, ...] = (128, 128)
@@ -192,6 +194,7 @@ class DiscriminatorConfig:
     context_stride: int | None = None
     burn_in: int | None = None
     input_noise: float = 0.0
+    observation_slice: tuple[int, int] | None = None
 
 
 _RECURRENT_ONLY = (
@@ -602,7 +605,11 @@ class AdversarialMixin(HostAlgorithm):
         self._check_adversarial_arguments()
         super()._setup_model()
         cfg = self._disc_config
-        disc_kwargs: dict[str, Any] = {"net_arch": list(cfg.net_arch), "activation_fn": cfg.activation_fn}
+        disc_kwargs: dict[str, Any] = {
+            "net_arch": list(cfg.net_arch),
+            "activation_fn": cfg.activation_fn,
+            "observation_slice": cfg.observation_slice,
+        }
         if self.discriminator_class.is_recurrent:
             disc_kwargs.update(lstm_hidden_size=cfg.lstm_hidden_size, n_lstm_layers=cfg.n_lstm_layers)
         self._disc_lr_schedule = _learning_rate_schedule(cfg.learning_rate)

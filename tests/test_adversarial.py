@@ -687,3 +687,26 @@ def test_recording_with_the_registered_expert_leaves_global_rng_alone():
     assert np.array_equal(again.observations, demos.observations) and np.array_equal(
         again.actions, demos.actions
     )
+
+
+def test_observation_slice_reaches_d_and_survives_save_and_load(demos, tmp_path):
+    """``discriminator_kwargs["observation_slice"]``: D is built on the sliced features, trains on them and is
+    saved and loaded with them (CartPoleNoVel observes 4 values, the velocities masked: D sees the first only)."""
+    kwargs = dict(TINY_RECURRENT_D, observation_slice=[0, 1])
+    model = tiny_rirl(cartpole_env(), demos, discriminator_kwargs=kwargs)
+    assert model.discriminator.observation_slice == (0, 1)
+    assert model.discriminator.input_dim == 1 + 2  # one observation feature, Discrete(2) one-hot
+    model.learn(2 * 2 * N_STEPS)
+    model.save(tmp_path / "m.zip")
+    loaded = RIRL.load(tmp_path / "m.zip", env=cartpole_env(), demonstrations=demos)
+    assert loaded.discriminator.observation_slice == (0, 1)
+    for a, b in zip(
+        model.discriminator.state_dict().values(), loaded.discriminator.state_dict().values(), strict=True
+    ):
+        assert th.equal(a, b)
+    with pytest.raises(
+        ValueError, match=r"observation_slice.*<= 4 \(the flat observation size\), got \[0, 5\]"
+    ):
+        tiny_rirl(
+            cartpole_env(), demos, discriminator_kwargs=dict(TINY_RECURRENT_D, observation_slice=[0, 5])
+        )

@@ -100,3 +100,31 @@ def test_discriminator_separates_expert_from_random_data(cls):
         expert_acc = (d.window_logits(batch(True)) > 0).float().mean().item()
         policy_acc = (d.window_logits(batch(False)) < 0).float().mean().item()
     assert expert_acc > 0.95 and policy_acc > 0.9, (expert_acc, policy_acc)
+
+
+@pytest.mark.parametrize("cls", [MlpDiscriminator, RecurrentDiscriminator])
+def test_observation_slice_hides_the_other_features_from_d(cls):
+    obs_space = spaces.Box(-1.0, 1.0, shape=(5,), dtype=np.float32)
+    act_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+    kwargs = {"lstm_hidden_size": 4} if cls is RecurrentDiscriminator else {}
+    th.manual_seed(0)
+    d = cls(obs_space, act_space, net_arch=[8], observation_slice=(1, 3), **kwargs)
+    assert d.input_dim == 2 + 2
+    obs, act = th.rand(4, 6, 5), th.rand(4, 6, 2)
+    changed = obs.clone()
+    changed[..., 0], changed[..., 3:] = 9.0, -9.0  # outside [1, 3)
+    with th.no_grad():
+        a, b = (
+            d.window_logits(d.features(obs, act, (4, 6))),
+            d.window_logits(d.features(changed, act, (4, 6))),
+        )
+    assert th.equal(a, b)
+    changed[..., 2] += 1.0  # inside
+    with th.no_grad():
+        assert not th.equal(a, d.window_logits(d.features(changed, act, (4, 6))))
+
+
+@pytest.mark.parametrize("bad", [(3, 3), (-1, 2), (0, 6), (0,), "0:3", (0.0, 2)])
+def test_a_bad_observation_slice_names_the_key_and_the_size(bad):
+    with pytest.raises(ValueError, match=r"observation_slice.*<= 5 \(the flat observation size\)"):
+        MlpDiscriminator(spaces.Box(-1.0, 1.0, shape=(5,)), spaces.Discrete(2), observation_slice=bad)

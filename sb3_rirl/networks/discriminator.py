@@ -67,6 +67,20 @@ def check_discriminator_spaces(observation_space: spaces.Space, action_space: sp
         )
 
 
+def _check_slice(value: tuple[int, int] | list[int] | None, obs_dim: int) -> tuple[int, int] | None:
+    """``value`` as a ``(start, stop)`` pair with ``0 <= start < stop <= obs_dim``, or a ``ValueError``."""
+    if value is None:
+        return None
+    ok = isinstance(value, (tuple, list)) and len(value) == 2
+    ok = ok and all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) for v in value)
+    if not ok or not 0 <= value[0] < value[1] <= obs_dim:
+        raise ValueError(
+            f"discriminator_kwargs['observation_slice'] must be a pair (start, stop) with 0 <= start < stop <= "
+            f"{obs_dim} (the flat observation size), got {value!r}"
+        )
+    return int(value[0]), int(value[1])
+
+
 class Discriminator(nn.Module):
     """Shared input encoding and MLP head; subclasses say how a window of features becomes logits.
 
@@ -74,6 +88,8 @@ class Discriminator(nn.Module):
     :param action_space: the env's action space
     :param net_arch: hidden layer sizes of the head, after the (optional) LSTM
     :param activation_fn: activation of the head's hidden layers
+    :param observation_slice: ``(start, stop)``: D sees only the flat observation features ``[start, stop)``
+        (e.g. not a sensor the expert's demonstrations give away); ``None``: all of them
     """
 
     is_recurrent = False
@@ -88,6 +104,7 @@ class Discriminator(nn.Module):
         action_space: spaces.Space,
         net_arch: list[int] | tuple[int, ...] = (128, 128),
         activation_fn: type[nn.Module] = nn.ReLU,
+        observation_slice: tuple[int, int] | list[int] | None = None,
     ) -> None:
         super().__init__()
         check_discriminator_spaces(observation_space, action_space)
@@ -100,6 +117,9 @@ class Discriminator(nn.Module):
             obs_dim = sum(get_flattened_obs_dim(s) for s in observation_space.spaces.values())
         else:
             obs_dim = get_flattened_obs_dim(observation_space)
+        self.observation_slice = _check_slice(observation_slice, int(obs_dim))
+        if self.observation_slice is not None:
+            obs_dim = self.observation_slice[1] - self.observation_slice[0]
         self.input_dim = int(obs_dim + self._action_feature_dim())
         if isinstance(action_space, spaces.Box):
             self.register_buffer(
@@ -135,6 +155,8 @@ class Discriminator(nn.Module):
             assert isinstance(obs, th.Tensor)
             value = obs.reshape(n, *obs.shape[len(batch_shape) :])
             flat = self._flat(preprocess_obs(value, self.observation_space, normalize_images=True), n)
+        if self.observation_slice is not None:
+            flat = flat[:, self.observation_slice[0] : self.observation_slice[1]]
         return flat.reshape(*batch_shape, -1)
 
     @staticmethod
@@ -198,8 +220,9 @@ class MlpDiscriminator(Discriminator):
         action_space: spaces.Space,
         net_arch: list[int] | tuple[int, ...] = (128, 128),
         activation_fn: type[nn.Module] = nn.ReLU,
+        observation_slice: tuple[int, int] | list[int] | None = None,
     ) -> None:
-        super().__init__(observation_space, action_space, net_arch, activation_fn)
+        super().__init__(observation_space, action_space, net_arch, activation_fn, observation_slice)
         self.head = self._head(self.input_dim)
 
     def window_logits(self, features: th.Tensor, state: LSTMState | None = None) -> th.Tensor:
@@ -228,8 +251,9 @@ class RecurrentDiscriminator(Discriminator):
         activation_fn: type[nn.Module] = nn.ReLU,
         lstm_hidden_size: int = 128,
         n_lstm_layers: int = 1,
+        observation_slice: tuple[int, int] | list[int] | None = None,
     ) -> None:
-        super().__init__(observation_space, action_space, net_arch, activation_fn)
+        super().__init__(observation_space, action_space, net_arch, activation_fn, observation_slice)
         self.lstm = nn.LSTM(self.input_dim, lstm_hidden_size, num_layers=n_lstm_layers)
         self.head = self._head(lstm_hidden_size)
 
