@@ -8,7 +8,7 @@ and the test's) and as many episodes of the model itself (sampled actions), and 
 - per observation block (``env.unwrapped.obs_layout``) and for the action, the mean over all samples of
   ``sum_i |d logit / d x_i| * std(x_i)``: how far one standard deviation of that block moves D's logit;
 - with ``--swap BLOCK``: D's verdict on the policy's samples with that block replaced by a random expert
-  sample's: how much of D's separation that block carries alone.
+  sample's: how much of D's separation that block carries alone (and the block's mean on each set).
 
     python benchmarks/disc_features.py MODEL.zip --algo iadrl --env RFIDStoreMedium-v0 \\
         --env-kwargs coverage_sectors:8 --episodes 3 --swap coverage
@@ -128,6 +128,8 @@ def main(argv: list[str] | None = None) -> None:
             f"  policy steps with an expert step's {args.swap} block: mean logit {ls.mean():.2f} (was "
             f"{lp.mean():.2f}), called expert {(ls > 0).mean():.1%} (was {(lp > 0).mean():.1%})"
         )
+        for who, block in (("expert", e_obs[:, s]), ("policy", p_obs[:, s])):
+            print(f"  mean {args.swap} block, {who}: " + " ".join(f"{v:.2f}" for v in block.mean(0)))
 
 
 if __name__ == "__main__":

@@ -23,7 +23,9 @@ def test_prints_accuracy_saliency_per_block_and_the_swap(disc_features, tmp_path
     assert "30 policy steps" in out and "D's accuracy" in out
     for block in ("lidar_distance", "lidar_class", "rfid", "bump", "odometry", "coverage", "action"):
         assert f"{block} " in out.split("summed per block:")[1]
-    assert "policy steps with an expert step's coverage block" in out
+    assert (
+        "policy steps with an expert step's coverage block" in out and "mean coverage block, policy: " in out
+    )
     with pytest.raises(SystemExit):
         disc_features.main([*args, "--env-kwargs", "coverage_sectors:4", "--swap", "trail"])
     assert "unknown block 'trail'" in capsys.readouterr().err
