@@ -21,10 +21,10 @@ from typing import Any
 
 import numpy as np
 import torch as th
+from store_failures import replay_env
 
 import sb3_rirl.experiments.zoo as zoo
 from sb3_rirl.demos import record
-from sb3_rirl.envs import make_env
 from sb3_rirl.experiments.args import add_env_kwargs, int_at_least
 
 #: expert episodes are recorded from these seeds on, policy episodes from POLICY_SEED on
@@ -97,12 +97,7 @@ def main(argv: list[str] | None = None) -> None:
     if disc is None or disc.is_recurrent:
         parser.error(f"{args.model}: needs a model with a memoryless (MLP) discriminator")
     kwargs = dict(args.env_kwargs or {})
-    env = make_env(args.env, **kwargs)
-    if model.observation_space.shape != env.observation_space.shape:
-        parser.error(
-            f"the model observes shape {model.observation_space.shape}, {args.env} with env kwargs {kwargs} "
-            f"gives {env.observation_space.shape}: pass the env kwargs it was trained with (--env-kwargs)"
-        )
+    env = replay_env(parser, model, args.env, kwargs)
     blocks = observation_blocks(env.unwrapped.obs_layout)
     if args.swap is not None and args.swap not in blocks:
         parser.error(f"--swap: unknown block {args.swap!r}; this observation has {sorted(blocks)}")

@@ -30,6 +30,7 @@ to recover from a collision or leans on its action noise to get free.
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -123,6 +124,17 @@ def episode_record(
     }
 
 
+def replay_env(parser: argparse.ArgumentParser, model: Any, env_id: str, kwargs: dict[str, Any]) -> gym.Env:
+    """``make_env(env_id, **kwargs)``, or a parser error naming both shapes if ``model`` observes another."""
+    env = make_env(env_id, **kwargs)
+    if model.observation_space.shape != env.observation_space.shape:
+        parser.error(
+            f"the model observes shape {model.observation_space.shape}, {env_id} with env kwargs {kwargs} "
+            f"gives {env.observation_space.shape}: pass the env kwargs it was trained with (--env-kwargs)"
+        )
+    return env
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("model")
@@ -154,12 +166,7 @@ def main(argv: list[str] | None = None) -> None:
     kwargs = dict(args.env_kwargs or {})
     if args.max_steps is not None:
         kwargs["max_steps"] = args.max_steps
-    env = make_env(args.env, **kwargs)
-    if model.observation_space.shape != env.observation_space.shape:
-        parser.error(
-            f"the model observes shape {model.observation_space.shape}, {args.env} with env kwargs {kwargs} "
-            f"gives {env.observation_space.shape}: pass the env kwargs it was trained with (--env-kwargs)"
-        )
+    env = replay_env(parser, model, args.env, kwargs)
     rows = []
     for i in range(args.episodes):
         rows.append(

@@ -81,8 +81,8 @@ class ObservationLayout:
         """
         if not self.coverage_sectors:
             return None
-        start = self.bump + 1 + (len(ODOMETRY_FIELDS) if self.odometry else 0)
-        return slice(start, start + 2 * self.coverage_sectors)
+        start = self.size - 2 * self.coverage_sectors
+        return slice(start, self.size)
 
     @property
     def size(self) -> int:
@@ -469,10 +469,10 @@ class _CoverageGrid:
         n = int(math.ceil(c.room_size / c.coverage_cell))
         self.pad = int(math.ceil(max(c.lidar_range, c.read_range) / c.coverage_cell)) + 1
         self.side = n + 2 * self.pad
-        self.room = np.zeros((self.side, self.side), dtype=bool)
-        self.room[self.pad : self.pad + n, self.pad : self.pad + n] = True
-        self.scanned = np.empty((n_envs, self.side * self.side), dtype=bool)
-        self.scanned[:] = ~self.room.reshape(-1)
+        outside = np.ones((self.side, self.side), dtype=bool)
+        outside[self.pad : self.pad + n, self.pad : self.pad + n] = False
+        self._blank = outside.reshape(-1)  # a fresh episode's grid: only the cells outside the room scanned
+        self.scanned = np.tile(self._blank, (n_envs, 1))
         self._mark_offsets = self._offsets(c.read_range)
         self._view_offsets = self._offsets(c.lidar_range)
 
@@ -493,7 +493,7 @@ class _CoverageGrid:
         return (i + self.pad) * self.side + (j + self.pad), dx, dy
 
     def reset(self, i: int, x: float, y: float) -> None:
-        self.scanned[i] = ~self.room.reshape(-1)
+        self.scanned[i] = self._blank
         self._mark_rows(np.array([i]), np.array([x]), np.array([y]))
 
     def mark(self, x: np.ndarray, y: np.ndarray) -> None:
