@@ -17,30 +17,34 @@ def _reference(cfg, trail: list[tuple[float, float]], theta: float) -> np.ndarra
     S, h, n = cfg.coverage_sectors, cfg.coverage_cell, math.ceil(cfg.room_size / cfg.coverage_cell)
     pts = np.array(trail)
     x, y = trail[-1]
-    total, left = np.zeros((2, S)), np.zeros((2, S))
+    rings = 3 if cfg.coverage_far else 2
+    total, left = np.zeros((rings, S)), np.zeros((rings, S))
     pad = math.ceil(cfg.lidar_range / h) + 2
     for i in range(-pad, n + pad):
         for j in range(-pad, n + pad):
             cx, cy = (i + 0.5) * h, (j + 0.5) * h
             d = math.hypot(cx - x, cy - y)
-            if d >= cfg.lidar_range:
+            in_room = 0 <= i < n and 0 <= j < n
+            if d < cfg.lidar_range:
+                ring = int(d >= cfg.lidar_range / 2)
+            elif cfg.coverage_far and in_room:  # beyond lidar range: room cells only
+                ring = 2
+            else:
                 continue
-            ring = int(d >= cfg.lidar_range / 2)
             rel = (math.atan2(cy - y, cx - x) - theta + math.pi / S) % (2 * math.pi)
             sector = int(rel // (2 * math.pi / S)) % S
             total[ring, sector] += 1
-            in_room = 0 <= i < n and 0 <= j < n
             scanned = bool((np.hypot(pts[:, 0] - cx, pts[:, 1] - cy) < cfg.read_range).any())
             left[ring, sector] += in_room and not scanned
     return (left / np.maximum(total, 1)).reshape(-1)
 
 
-@pytest.mark.parametrize(("sectors", "cell"), [(8, 1.0), (5, 0.7)])
-def test_coverage_matches_a_brute_force_trail(sectors: int, cell: float) -> None:
-    env = StoreEnv("small", coverage_sectors=sectors, coverage_cell=cell)
+@pytest.mark.parametrize(("sectors", "cell", "far"), [(8, 1.0, False), (5, 0.7, False), (6, 1.0, True)])
+def test_coverage_matches_a_brute_force_trail(sectors: int, cell: float, far: bool) -> None:
+    env = StoreEnv("small", coverage_sectors=sectors, coverage_cell=cell, coverage_far=far)
     obs, _ = env.reset(seed=3)
-    block = env.obs_layout.coverage
-    assert obs.shape == (OBS_SIZE + 2 * sectors,) and block == slice(OBS_SIZE, OBS_SIZE + 2 * sectors)
+    block, size = env.obs_layout.coverage, (3 if far else 2) * sectors
+    assert obs.shape == (OBS_SIZE + size,) and block == slice(OBS_SIZE, OBS_SIZE + size)
     rng = np.random.default_rng(0)
     trail = [tuple(env.snapshot().robot_xy)]
     for t in range(60):
@@ -66,6 +70,15 @@ def test_driving_scans_the_floor_behind_the_robot() -> None:
     assert near[4] < near[0] or near[0] == 0.0
     assert obs[lay.coverage].sum() <= first.sum() + 1e-9  # shares never grow by scanning more
     assert np.all((obs[lay.coverage] >= 0) & (obs[lay.coverage] <= 1))
+
+
+def test_far_ring_shares_the_room_beyond_lidar_range() -> None:
+    env = StoreEnv("small", coverage_sectors=4, coverage_far=True)
+    obs, _ = env.reset(seed=5)
+    far = obs[env.obs_layout.coverage][8:]
+    # nothing beyond lidar range is scanned at the start; the 15 m room reaches beyond 8 m in some sector
+    assert set(np.unique(far)) <= {0.0, 1.0} and far.max() == 1.0
+    assert env.observation_space.contains(obs)
 
 
 def test_default_observation_is_unchanged_and_reset_clears_the_trail() -> None:

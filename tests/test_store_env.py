@@ -320,6 +320,7 @@ def test_termination_without_truncation_when_all_tags_are_read() -> None:
         ({"n_rackz": 3}, "n_rackz"),
         ({"coverage_sectors": -1}, "coverage_sectors"),
         ({"coverage_cell": 0.0}, "coverage_cell"),
+        ({"coverage_far": True}, "coverage_far needs coverage_sectors"),
     ],
 )
 def test_config_validation_names_the_field(overrides: dict, field: str) -> None:

@@ -64,6 +64,7 @@ class StoreConfig:
     # coverage sensor (off by default: the paper's observation): the robot's own trail, egocentric
     coverage_sectors: int = 0
     coverage_cell: float = 1.0
+    coverage_far: bool = False  # a third ring per sector: the room's floor beyond lidar range
     # reward and episode
     reward_new_tag: float = 10.0
     reward_collision: float = -1.0
@@ -122,6 +123,10 @@ class StoreConfig:
             raise ValueError(
                 f"StoreConfig.shopper_max_speed ({self.shopper_max_speed}) must be >= shopper_min_speed "
                 f"({self.shopper_min_speed})"
+            )
+        if self.coverage_far and not self.coverage_sectors:
+            raise ValueError(
+                "StoreConfig.coverage_far needs coverage_sectors > 0 (the sectors it is split into)"
             )
         if not 0.0 < self.read_p_max <= 1.0:
             raise ValueError(f"StoreConfig.read_p_max must be in (0, 1], got {self.read_p_max}")

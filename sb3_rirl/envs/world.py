@@ -37,6 +37,7 @@ class ObservationLayout:
     n_rays: int
     odometry: bool
     coverage_sectors: int = 0
+    coverage_far: bool = False
 
     @property
     def lidar_distance(self) -> slice:
@@ -72,21 +73,27 @@ class ObservationLayout:
 
     @property
     def coverage(self) -> slice | None:
-        """Unscanned floor around the robot: ``2 * coverage_sectors`` shares, ring-major (near ring first).
+        """Unscanned floor around the robot: ``coverage_rings * coverage_sectors`` shares, ring-major.
 
         Element ``r * S + s`` is the share of the floor cells in sector ``s`` (centred on the heading + 2*pi*s/S)
-        and ring ``r`` (near: < lidar_range / 2, far: < lidar_range) that the robot has never been within
-        ``read_range`` of in this episode (cells outside the room count as scanned; ``0.0`` where a
-        sector-ring holds no cell). The robot's own trail, so no privileged information.
+        and ring ``r`` (0: < lidar_range / 2, 1: < lidar_range, 2 with ``coverage_far``: the room's cells
+        beyond lidar_range) that the robot has never been within ``read_range`` of in this episode (in rings
+        0-1 cells outside the room count as scanned; ``0.0`` where a sector-ring holds no cell). The robot's
+        own trail, so no privileged information.
         """
         if not self.coverage_sectors:
             return None
-        start = self.size - 2 * self.coverage_sectors
-        return slice(start, self.size)
+        return slice(self.size - self.coverage_rings * self.coverage_sectors, self.size)
+
+    @property
+    def coverage_rings(self) -> int:
+        """Rings of the coverage block per sector: 2, or 3 with ``coverage_far`` (0 without the sensor)."""
+        return (3 if self.coverage_far else 2) if self.coverage_sectors else 0
 
     @property
     def size(self) -> int:
-        return self.bump + 1 + (len(ODOMETRY_FIELDS) if self.odometry else 0) + 2 * self.coverage_sectors
+        n_odometry = len(ODOMETRY_FIELDS) if self.odometry else 0
+        return self.bump + 1 + n_odometry + self.coverage_rings * self.coverage_sectors
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Elementwise (low, high) of the observation Box."""
@@ -166,7 +173,7 @@ class StoreWorld:
         self.n_envs = B = n_envs
         R, T, M, S = c.n_racks, c.tags_per_rack, c.n_obstacles, c.n_shoppers
         self.n_tags = N = R * T
-        self.obs_layout = ObservationLayout(c.n_rays, c.odometry, c.coverage_sectors)
+        self.obs_layout = ObservationLayout(c.n_rays, c.odometry, c.coverage_sectors, c.coverage_far)
         low, high = self.obs_layout.bounds()
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
         ang = 2 * np.pi * np.arange(c.n_rays) / c.n_rays
@@ -475,6 +482,11 @@ class _CoverageGrid:
         self.scanned = np.tile(self._blank, (n_envs, 1))
         self._mark_offsets = self._offsets(c.read_range)
         self._view_offsets = self._offsets(c.lidar_range)
+        self.far = c.coverage_far
+        if self.far:  # every room cell: its flat index and centre, for the ring beyond lidar range
+            i, j = (a.reshape(-1) for a in np.meshgrid(np.arange(n), np.arange(n), indexing="ij"))
+            self._room_flat = (i + self.pad) * self.side + (j + self.pad)
+            self._room_x, self._room_y = (i + 0.5) * self.cell, (j + 0.5) * self.cell
 
     def _offsets(self, radius: float) -> np.ndarray:
         """Cell offsets (K, 2) from the robot's cell whose centre can lie within ``radius`` of the robot."""
@@ -504,19 +516,34 @@ class _CoverageGrid:
         hit = dx * dx + dy * dy < self.read_range**2
         self.scanned[np.broadcast_to(rows[:, None], hit.shape)[hit], flat[hit]] = True
 
+    def _sector(self, dx: np.ndarray, dy: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        """Sector index of each offset ``(dx, dy)`` (n, K) from robots heading ``theta`` (n,)."""
+        S = self.n_sectors
+        rel = np.arctan2(dy, dx) - theta[:, None] + np.pi / S  # sector 0 centred on the heading
+        return np.floor(np.mod(rel, 2 * np.pi) / (2 * np.pi / S)).astype(np.int64) % S
+
     def observe(self, sel: Any, x: np.ndarray, y: np.ndarray, theta: np.ndarray) -> np.ndarray:
-        """The coverage block (n, 2 * S) of the stores ``sel`` at poses ``(x, y, theta)``."""
-        S, n = self.n_sectors, len(x)
+        """The coverage block (n, rings * S) of the stores ``sel`` at poses ``(x, y, theta)``."""
+        S, n, rings = self.n_sectors, len(x), 3 if self.far else 2
+        scanned = self.scanned[sel]
         flat, dx, dy = self._cells(x, y, self._view_offsets)
         d2 = dx * dx + dy * dy
-        rel = np.arctan2(dy, dx) - theta[:, None] + np.pi / S  # sector 0 centred on the heading
-        sector = np.floor(np.mod(rel, 2 * np.pi) / (2 * np.pi / S)).astype(np.int64) % S
-        bins = np.arange(n)[:, None] * (2 * S) + (d2 >= (self.reach / 2) ** 2) * S + sector
+        bins = (
+            np.arange(n)[:, None] * (rings * S)
+            + (d2 >= (self.reach / 2) ** 2) * S
+            + self._sector(dx, dy, theta)
+        )
         seen = d2 < self.reach**2
-        unscanned = ~np.take_along_axis(self.scanned[sel], flat, axis=1)
-        total = np.bincount(bins[seen], minlength=n * 2 * S)
-        left = np.bincount(bins[seen & unscanned], minlength=n * 2 * S)
-        return (left / np.maximum(total, 1)).reshape(n, 2 * S)
+        unscanned = ~np.take_along_axis(scanned, flat, axis=1)
+        if self.far:
+            fx, fy = self._room_x[None, :] - x[:, None], self._room_y[None, :] - y[:, None]
+            far_bins = np.arange(n)[:, None] * (rings * S) + 2 * S + self._sector(fx, fy, theta)
+            beyond = fx * fx + fy * fy >= self.reach**2
+            bins, seen = np.concatenate([bins, far_bins], 1), np.concatenate([seen, beyond], 1)
+            unscanned = np.concatenate([unscanned, ~scanned[:, self._room_flat]], 1)
+        total = np.bincount(bins[seen], minlength=n * rings * S)
+        left = np.bincount(bins[seen & unscanned], minlength=n * rings * S)
+        return (left / np.maximum(total, 1)).reshape(n, rings * S)
 
 
 def _wrap(theta: np.ndarray) -> np.ndarray:

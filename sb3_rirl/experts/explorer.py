@@ -96,6 +96,7 @@ class StoreConstants:
     phi_max: float
     odometry: bool
     coverage_sectors: int = 0
+    coverage_far: bool = False
 
     @classmethod
     def from_config(cls, config: StoreConfig | str) -> StoreConstants:
@@ -116,6 +117,7 @@ class StoreConstants:
             phi_max=c.phi_max,
             odometry=c.odometry,
             coverage_sectors=c.coverage_sectors,
+            coverage_far=c.coverage_far,
         )
 
 
@@ -214,7 +216,7 @@ class ExplorerController:
     def __init__(self, constants: StoreConstants, params: ExplorerParams | None = None) -> None:
         self.c = c = constants
         self.p = p = params or ExplorerParams()
-        self.obs_layout = ObservationLayout(c.n_rays, c.odometry, c.coverage_sectors)
+        self.obs_layout = ObservationLayout(c.n_rays, c.odometry, c.coverage_sectors, c.coverage_far)
         h = p.cell
         half = int(math.ceil((c.room_size * math.sqrt(2.0) + 1.0) / h))
         self.n = 2 * half
@@ -1042,9 +1044,8 @@ class ExplorerExpert:
         self.seed = seed
         self.rng = np.random.default_rng(seed)
         self.batched = batched
-        self.obs_size = ObservationLayout(
-            self.constants.n_rays, self.constants.odometry, self.constants.coverage_sectors
-        ).size
+        k = self.constants
+        self.obs_size = ObservationLayout(k.n_rays, k.odometry, k.coverage_sectors, k.coverage_far).size
         self.controllers = [ExplorerController(self.constants, self.params) for _ in range(n_envs)]
 
     def reset(self) -> None:
