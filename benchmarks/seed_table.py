@@ -4,6 +4,7 @@ each method's difference from ``--reference`` with Welch's 95 % interval.
 Each ``LABEL=FOLDER:ALGO`` adds the seeds of ``ALGO`` in a compare folder to ``LABEL`` (repeat a label to
 pool the seeds of several folders). A seed's value is read from the folder's ``evaluation.csv`` (its final
 test; ``--metric finished`` is the full-scan %, any other numeric column its mean over the test episodes;
+a single run's artefacts, ``eval_episodes.csv`` beside ``trained.json``, are read as well;
 ``ALGO@best``: the test of its best models on validation, ``evaluation_best.csv`` of ``--best-episodes``),
 or, with ``--metric train_finished``, from its Monitor file(s) (or its ``training.csv``): the % of the training episodes that ended
 in ``(--from, --to]`` env steps before ``--limit`` steps (on the store an episode ends early only by scanning
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import math
 from collections import defaultdict
 from pathlib import Path
@@ -28,6 +30,7 @@ from training_finish_rate import seed_episodes
 from sb3_rirl.experiments import evaluation, report
 
 TRAIN_FINISHED = "train_finished"
+RUN_EPISODES = "eval_episodes.csv"  # one run's final test, beside its trained.json
 
 
 def final_test_values(folder: Path, algo: str, metric: str) -> dict[tuple[str, int], float]:
@@ -36,6 +39,8 @@ def final_test_values(folder: Path, algo: str, metric: str) -> dict[tuple[str, i
     algo, best, _ = algo.partition("@best")
     name = report.BEST_EVALUATION if best else "evaluation.csv"
     path = folder / name
+    if not best and not path.is_file() and (folder / RUN_EPISODES).is_file():
+        return run_test_values(folder, algo, metric)
     if not path.is_file():
         hint = "was it run with --best-episodes?" if best else "is the comparison finished?"
         raise SystemExit(f"{path}: no {name} ({hint})")
@@ -44,11 +49,28 @@ def final_test_values(folder: Path, algo: str, metric: str) -> dict[tuple[str, i
         for row in csv.DictReader(f):
             if row["algo"] != algo:
                 continue
-            if metric not in row:
-                raise SystemExit(f"{path} has no column {metric!r}")
-            value = 100.0 * (row[metric] == "True") if metric == "finished" else float(row[metric])
-            per[(row["mode"], int(row["train_seed"]))].append(value)
+            per[(row["mode"], int(row["train_seed"]))].append(_value(row, metric, path))
     return {key: float(np.mean(v)) for key, v in per.items()}
+
+
+def _value(row: dict[str, str], metric: str, path: Path) -> float:
+    """One test episode's ``metric`` (``finished``: 100 or 0)."""
+    if metric not in row:
+        raise SystemExit(f"{path} has no column {metric!r}")
+    return 100.0 * (row[metric] == "True") if metric == "finished" else float(row[metric])
+
+
+def run_test_values(folder: Path, algo: str, metric: str) -> dict[tuple[str, int], float]:
+    """The same from one run's artefacts (``eval_episodes.csv`` and ``trained.json``, as a run folder of
+    ``rirl compare`` holds them): ``{(mode, seed): value}`` of the seed named in ``trained.json``."""
+    spec = json.loads((folder / "trained.json").read_text())["spec"]
+    if spec["algo"] != algo:
+        raise SystemExit(f"{folder}: a run of {spec['algo']!r}, not {algo!r}")
+    per: dict[str, list[float]] = defaultdict(list)
+    with open(folder / RUN_EPISODES, newline="") as f:
+        for row in csv.DictReader(f):
+            per[row["mode"]].append(_value(row, metric, folder / RUN_EPISODES))
+    return {(mode, int(spec["seed"])): float(np.mean(v)) for mode, v in per.items()}
 
 
 def training_values(folder: Path, algo: str, limit: int, low: int, high: int) -> dict[tuple[str, int], float]:

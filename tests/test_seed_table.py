@@ -146,3 +146,23 @@ def test_bad_runs_are_named(tmp_path, seed_table):
         seed_table("--runs", f"R={a}:rirl@best")
     with pytest.raises(SystemExit, match="has no column 'nope'"):
         seed_table("--metric", "nope", "--runs", f"R={a}:rirl")
+
+
+def test_a_single_runs_artefacts_count_as_its_seed(tmp_path, seed_table, capsys):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "trained.json").write_text(json.dumps({"spec": {"algo": "iadrl", "seed": 4}}))
+    with open(run / "eval_episodes.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=["mode", "episode", "finished", "steps"])
+        writer.writeheader()
+        for k, (mode, flag) in enumerate(
+            [("stochastic", True), ("stochastic", False), ("deterministic", True)]
+        ):
+            writer.writerow({"mode": mode, "episode": k, "finished": flag, "steps": 100 * (k + 1)})
+    other = _compare_folder(tmp_path / "c", "iadrl", {("stochastic", 0): [False, False]})
+    seed_table("--runs", f"A={run}:iadrl", f"A={other}:iadrl")
+    assert "| A | 0, 4 | 25.0 ± " in capsys.readouterr().out  # seeds 0 (0 %) and 4 (50 %)
+    seed_table("--metric", "steps", "--runs", f"A={run}:iadrl")
+    assert "| A | 4 | 150.0 (150.0) | 300.0 (300.0) |" in capsys.readouterr().out
+    with pytest.raises(SystemExit, match="a run of 'iadrl', not 'rirl'"):
+        seed_table("--runs", f"A={run}:rirl")
