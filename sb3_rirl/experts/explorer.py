@@ -98,6 +98,11 @@ class StoreConstants:
     coverage_sectors: int = 0
     coverage_far: bool = False
 
+    @property
+    def obs_layout(self) -> ObservationLayout:
+        """Where each feature lies in this store's flat observation."""
+        return ObservationLayout(self.n_rays, self.odometry, self.coverage_sectors, self.coverage_far)
+
     @classmethod
     def from_config(cls, config: StoreConfig | str) -> StoreConstants:
         """The constants of a :class:`StoreConfig`, a preset name or a registered store id."""
@@ -216,7 +221,7 @@ class ExplorerController:
     def __init__(self, constants: StoreConstants, params: ExplorerParams | None = None) -> None:
         self.c = c = constants
         self.p = p = params or ExplorerParams()
-        self.obs_layout = ObservationLayout(c.n_rays, c.odometry, c.coverage_sectors, c.coverage_far)
+        self.obs_layout = c.obs_layout
         h = p.cell
         half = int(math.ceil((c.room_size * math.sqrt(2.0) + 1.0) / h))
         self.n = 2 * half
@@ -1044,8 +1049,7 @@ class ExplorerExpert:
         self.seed = seed
         self.rng = np.random.default_rng(seed)
         self.batched = batched
-        k = self.constants
-        self.obs_size = ObservationLayout(k.n_rays, k.odometry, k.coverage_sectors, k.coverage_far).size
+        self.obs_size = self.constants.obs_layout.size
         self.controllers = [ExplorerController(self.constants, self.params) for _ in range(n_envs)]
 
     def reset(self) -> None:
