@@ -11,7 +11,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 import sb3_rirl  # noqa: F401  (registers the store ids)
 from sb3_rirl import experts
-from sb3_rirl.envs import StoreEnv, make_layout, make_store_vec_env
+from sb3_rirl.envs import ENV_IDS, StoreEnv, make_layout, make_store_vec_env
 from sb3_rirl.experts import DEFAULT_EXPERT, expert_names, get_expert, register_expert, registered_experts
 from sb3_rirl.experts.explorer import (
     ExplorerController,
@@ -21,7 +21,7 @@ from sb3_rirl.experts.explorer import (
 )
 from sb3_rirl.experts.store import make_store_expert
 
-STORE_IDS = ("RFIDStore-v0", "RFIDStoreMedium-v0", "RFIDStoreSmall-v0", "RFIDStoreDynamic-v0")
+STORE_IDS = tuple(ENV_IDS)
 
 
 def _forbid_snapshot(env: gym.Env) -> None:

@@ -13,7 +13,8 @@ def test_import_registers_every_env_as_highway_env_does() -> None:
     code = (
         "import gymnasium as gym, sb3_rirl\n"
         "gym.register_envs(sb3_rirl)\n"
-        "ids = ['RFIDStore-v0', 'RFIDStoreMedium-v0', 'RFIDStoreSmall-v0', 'RFIDStoreDynamic-v0', "
+        "ids = ['RFIDStore-v0', 'RFIDStoreMedium-v0', 'RFIDStoreMediumCoverage-v0', 'RFIDStoreSmall-v0', "
+        "'RFIDStoreDynamic-v0', "
         "'RacetrackNoVel-v0']\n"
         "assert all(i in gym.registry for i in ids), [i for i in ids if i not in gym.registry]\n"
         "env = gym.make('RFIDStoreSmall-v0'); env.reset(seed=0); env.step(env.action_space.sample())\n"

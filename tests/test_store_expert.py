@@ -10,7 +10,7 @@ import pytest
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import sb3_rirl  # noqa: F401  (registers the store ids)
-from sb3_rirl.envs import make_store_vec_env
+from sb3_rirl.envs import ENV_IDS, make_store_vec_env
 from sb3_rirl.experts import get_expert
 from sb3_rirl.experts.planning import Grid, dijkstra_to_goal, lookahead_point, pure_pursuit, static_clearance
 from sb3_rirl.experts.store import StoreExpert, make_store_expert
@@ -107,7 +107,7 @@ def run_episode(env: gym.Env, seed: int, noise: float = 0.0, max_steps: int | No
 
 
 def test_registered_for_every_store_id() -> None:
-    for env_id in ("RFIDStoreSmall-v0", "RFIDStoreMedium-v0", "RFIDStore-v0", "RFIDStoreDynamic-v0"):
+    for env_id in ENV_IDS:
         assert get_expert(env_id) is make_store_expert
 
 

@@ -13,10 +13,13 @@ import optuna
 import pytest
 
 from sb3_rirl import enjoy, train
+from sb3_rirl.envs import ENV_IDS, get_config
+from sb3_rirl.envs.world import ObservationLayout
 from sb3_rirl.experiments import zoo
 
 ALGOS = ("ppo", "ppo_lstm", "rirl", "rirl_tuned", "iadrl", "iadrl_tuned", "gail")
-STORE_IDS = ("RFIDStoreSmall-v0", "RFIDStoreMedium-v0", "RFIDStore-v0", "RFIDStoreDynamic-v0")
+STORE_IDS = tuple(ENV_IDS)
+MEDIUM_IDS = ("RFIDStoreMedium-v0", "RFIDStoreMediumCoverage-v0")
 NOVEL_IDS = ("CartPoleNoVel-v1", "PendulumNoVel-v1")
 # settings that must agree across algorithms for the comparison to be fair
 BASIC_KEYS = (
@@ -85,7 +88,7 @@ def test_every_entry_constructs_its_model(algo, env_id):
 
         assert isinstance(model.env, VecCheckFinite)  # the non-finite check, then the monitor
         assert isinstance(model.env.venv, VecMonitor) and isinstance(model.env.venv.venv, StoreVecEnv)
-    if env_id == "RFIDStoreMedium-v0":  # rl-zoo3's linear schedule: 3e-4 at the start, 0 at the budget
+    if env_id in MEDIUM_IDS:  # rl-zoo3's linear schedule: 3e-4 at the start, 0 at the budget
         assert model.lr_schedule(1.0) == pytest.approx(3e-4) and model.lr_schedule(0.0) == 0.0
     elif env_id in STORE_IDS:  # the other presets keep the constant rate
         assert model.lr_schedule(1.0) == model.lr_schedule(0.0) == pytest.approx(3e-4)
@@ -116,6 +119,30 @@ def test_fair_comparison_basic_settings_agree(env_id):
             == entries["gail"]["policy_kwargs"]
             == entries["ppo"]["policy_kwargs"]
         )
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_the_coverage_id_is_medium_with_the_sensor_and_a_d_blind_to_it(algo):
+    """RFIDStoreMediumCoverage-v0's entries are Medium's; the adversarial ones keep D off the sensor block."""
+    medium, coverage = (zoo.load_hyperparams(algo, env_id) for env_id in MEDIUM_IDS)
+    config = get_config("RFIDStoreMediumCoverage-v0")
+    assert config == get_config(
+        "RFIDStoreMedium-v0", coverage_sectors=8, coverage_far=True, name="medium_coverage"
+    )
+    assert {k: v for k, v in coverage.items() if k != "discriminator_kwargs"} == {
+        k: v for k, v in medium.items() if k != "discriminator_kwargs"
+    }
+    if "discriminator_kwargs" not in medium:
+        assert "discriminator_kwargs" not in coverage
+        return
+    layout = ObservationLayout(config.n_rays, config.odometry, config.coverage_sectors, config.coverage_far)
+    assert layout.coverage is not None and layout.coverage.stop == layout.size
+    blind = dict(coverage["discriminator_kwargs"])
+    assert tuple(blind.pop("observation_slice")) == (0, layout.coverage.start)  # everything but the sensor
+    assert blind == medium["discriminator_kwargs"]
+    model = _build(algo, "RFIDStoreMediumCoverage-v0")
+    assert model.observation_space.shape == (layout.size,)
+    assert model.discriminator.observation_slice == (0, layout.coverage.start)
 
 
 @pytest.mark.parametrize(("tuned_algo", "paper_algo"), [("rirl_tuned", "rirl"), ("iadrl_tuned", "iadrl")])

@@ -1,7 +1,8 @@
 """RFID store environments: registration of the gymnasium ids and the public API (plus the racetrack's ids).
 
 Ids (``max_episode_steps`` = the preset's ``max_steps``): ``RFIDStore-v0`` (paper), ``RFIDStoreMedium-v0``,
-``RFIDStoreSmall-v0``, ``RFIDStoreDynamic-v0`` (paper + shoppers). ``gym.make(id, **overrides)`` accepts any
+``RFIDStoreMediumCoverage-v0`` (Medium + the coverage sensor), ``RFIDStoreSmall-v0``, ``RFIDStoreDynamic-v0``
+(paper + shoppers). ``gym.make(id, **overrides)`` accepts any
 :class:`StoreConfig` field. If you override ``max_steps``, also pass ``max_episode_steps`` (gymnasium's
 ``TimeLimit`` uses the registered value otherwise) or use :func:`make_store_env`, which does it for you.
 """

@@ -18,12 +18,19 @@ import numpy as np
 # Episode limits of the presets, kept in one place. Small/Medium are meant to be about 3.5x the scripted
 # expert's median episode length on that preset (see docs/environment.md); the paper preset uses the
 # paper's 20,000.
-MAX_STEPS: dict[str, int] = {"paper": 20_000, "medium": 1_650, "small": 450, "dynamic": 20_000}
+MAX_STEPS: dict[str, int] = {
+    "paper": 20_000,
+    "medium": 1_650,
+    "medium_coverage": 1_650,
+    "small": 450,
+    "dynamic": 20_000,
+}
 
 # Registered gymnasium ids and the preset each one builds.
 ENV_IDS: dict[str, str] = {
     "RFIDStore-v0": "paper",
     "RFIDStoreMedium-v0": "medium",
+    "RFIDStoreMediumCoverage-v0": "medium_coverage",
     "RFIDStoreSmall-v0": "small",
     "RFIDStoreDynamic-v0": "dynamic",
 }
@@ -159,18 +166,28 @@ class StoreConfig:
 
 
 _PAPER = StoreConfig(name="paper", max_steps=MAX_STEPS["paper"])
+_MEDIUM = dataclasses.replace(
+    _PAPER,
+    name="medium",
+    room_size=30.0,
+    n_racks=16,
+    n_obstacles=5,
+    tags_per_rack=8,
+    max_steps=MAX_STEPS["medium"],
+)
 
 PRESETS: dict[str, StoreConfig] = {
     # the paper's store: 50 x 50 m, 40 racks, 10 obstacles, 10 tags per rack, 20,000 steps
     "paper": _PAPER,
-    "medium": dataclasses.replace(
-        _PAPER,
-        name="medium",
-        room_size=30.0,
-        n_racks=16,
-        n_obstacles=5,
-        tags_per_rack=8,
-        max_steps=MAX_STEPS["medium"],
+    "medium": _MEDIUM,
+    # Medium with the coverage sensor and its far ring: the robot's own trail in the observation, 24 values
+    # after the paper's 169 (the best Medium results, docs/results.md "A coverage sensor")
+    "medium_coverage": dataclasses.replace(
+        _MEDIUM,
+        name="medium_coverage",
+        coverage_sectors=8,
+        coverage_far=True,
+        max_steps=MAX_STEPS["medium_coverage"],
     ),
     "small": dataclasses.replace(
         _PAPER,

@@ -17,7 +17,7 @@ from sb3_rirl.envs.world import StoreSnapshot, StoreWorld
 class StoreEnv(gym.Env):
     """A robot scanning every RFID tag of a store (continuous actions, partially observed).
 
-    :param preset: preset name (``"paper"``, ``"medium"``, ``"small"``, ``"dynamic"``) or registered id.
+    :param preset: preset name (``"paper"``, ``"medium"``, ``"medium_coverage"``, ``"small"``, ``"dynamic"``) or registered id.
     :param render_mode: ``None``, ``"rgb_array"`` or ``"human"``.
     :param config: a full :class:`StoreConfig` (replaces ``preset``).
     :param overrides: :class:`StoreConfig` fields to change, e.g. ``n_racks=3`` (validated).

@@ -19,6 +19,8 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_rirl.envs.config import ENV_IDS
+
 #: the name of the expert every caller gets by default
 DEFAULT_EXPERT = "scripted"
 
@@ -108,7 +110,7 @@ def env_id(env: gym.Env | VecEnv) -> str | None:
 # "explorer", its observation-only counterpart (experts/explorer.py), the racetrack's lane follower
 # (experts/racetrack.py) and PPO on the fully observed twin of rl-zoo3's NoVel ids (experts/twin.py).
 # This is the one place they are registered: the envs never import experts.
-for _store_id in ("RFIDStore-v0", "RFIDStoreMedium-v0", "RFIDStoreSmall-v0", "RFIDStoreDynamic-v0"):
+for _store_id in ENV_IDS:
     register_expert(_store_id, "sb3_rirl.experts.store:make_store_expert")
     # the observation-consistent store expert (experts/explorer.py): never the default
     register_expert(_store_id, "sb3_rirl.experts.explorer:make_explorer_expert", name="explorer")

@@ -21,11 +21,17 @@ RFIDStoreSmall-v0: &store
   discriminator_kwargs: &disc {net_arch: [128, 128]}
   demonstrations: {expert: scripted, episodes: 50}
 
-RFIDStoreMedium-v0:
+RFIDStoreMedium-v0: &medium
   <<: *store
   n_timesteps: !!float 3e6
   # rl-zoo3's linear schedule, 3e-4 falling to 0 at the budget (docs/results.md, "A decaying learning rate")
   learning_rate: lin_3e-4
+
+RFIDStoreMediumCoverage-v0:
+  <<: *medium
+  # the coverage sensor is the policy's alone: D sees the paper's 169 features, not the trail (the
+  # expert's short episodes give it away otherwise; docs/results.md, "A coverage sensor")
+  discriminator_kwargs: {net_arch: [128, 128], observation_slice: [0, 169]}
 
 RFIDStoreDynamic-v0:
   <<: *store

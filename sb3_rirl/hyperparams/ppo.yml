@@ -22,11 +22,14 @@ RFIDStoreSmall-v0: &store
   clip_range: 0.2
   policy_kwargs: "dict(net_arch=dict(pi=[256, 256], vf=[256, 256]))"
 
-RFIDStoreMedium-v0:
+RFIDStoreMedium-v0: &medium
   <<: *store
   n_timesteps: !!float 3e6
   # rl-zoo3's linear schedule, 3e-4 falling to 0 at the budget (docs/results.md, "A decaying learning rate")
   learning_rate: lin_3e-4
+
+RFIDStoreMediumCoverage-v0:
+  <<: *medium
 
 RFIDStoreDynamic-v0:
   <<: *store
