@@ -131,6 +131,25 @@ def test_blocked_move_costs_collision_and_keeps_position_but_rotates() -> None:
     assert r == pytest.approx(-0.001, abs=1e-12) and obs[W.OBS_BUMP] == 0.0
 
 
+@pytest.mark.parametrize("escalation", [0.0, 0.5])
+def test_collision_cost_grows_with_the_blocked_run_and_resets(escalation: float) -> None:
+    env = _empty_room(collision_escalation=escalation, reward_collision=-2.0)
+    layout = make_layout(env.config, rack_xy=[[2.0, 8.0]], robot_xy=[10.0 - 0.3 - 0.1, 5.0], robot_theta=0.0)
+    env.reset(seed=0, options={"layout": layout})
+    push, stop = np.array([1.0, 0.0], dtype=np.float32), np.zeros(2, dtype=np.float32)
+    rewards = [env.step(a)[1] for a in [push] * 4 + [stop] + [push] * 2]
+    cost = [-2.0 * (1 + escalation * k) - 0.001 for k in (0, 1, 2, 3)]
+    expected = [*cost, -0.001, *cost[:2]]  # a standing-still step ends the run: it starts over
+    np.testing.assert_allclose(rewards, expected, rtol=0, atol=1e-12)
+    env.reset(seed=0, options={"layout": layout})  # a new episode starts with no run
+    assert env.step(push)[1] == pytest.approx(cost[0], abs=1e-12)
+
+
+def test_collision_escalation_must_be_non_negative() -> None:
+    with pytest.raises(ValueError, match="collision_escalation must be >= 0"):
+        StoreConfig(collision_escalation=-0.1)
+
+
 def test_rewards_add_up_while_scanning_a_rack_to_termination() -> None:
     env = _empty_room(reward_new_tag=3.0, reward_step=-0.01)
     layout = make_layout(env.config, rack_xy=[[5.0, 5.0]], robot_xy=[5.0, 5.9], robot_theta=0.0)

@@ -46,6 +46,18 @@ def _strip(info: dict) -> dict:
             {"max_steps": 40, "n_racks": 1, "tags_per_rack": 1, "room_size": 6.0, "n_obstacles": 0}
             | {"coverage_sectors": 5, "coverage_far": True, "lidar_range": 3.0},
         ),
+        # the blocked-run counter behind the escalating collision cost, reset with each episode
+        (
+            SMALL,
+            {
+                "max_steps": 40,
+                "n_racks": 1,
+                "tags_per_rack": 1,
+                "room_size": 8.0,
+                "obstacle_max_side": 2.0,
+                "collision_escalation": 1.0,
+            },
+        ),
     ],
 )
 def test_batched_equals_dummy_vec_env_of_single_envs(env_id: str, overrides: dict) -> None:

@@ -75,6 +75,8 @@ class StoreConfig:
     # reward and episode
     reward_new_tag: float = 10.0
     reward_collision: float = -1.0
+    # the k-th blocked step in a row costs reward_collision * (1 + collision_escalation * (k - 1)); 0: flat
+    collision_escalation: float = 0.0
     reward_step: float = -0.001
     max_steps: int = 20_000
     # rendering
@@ -114,6 +116,7 @@ class StoreConfig:
             "start_clearance",
             "shopper_min_speed",
             "coverage_sectors",
+            "collision_escalation",
         ):
             if getattr(self, name) < 0:
                 raise ValueError(f"StoreConfig.{name} must be >= 0, got {getattr(self, name)!r}")

@@ -192,6 +192,7 @@ class StoreWorld:
         self.n_read = z(B, dtype=np.int64)
         self.steps = z(B, dtype=np.int64)
         self.collisions = z(B, dtype=np.int64)
+        self.blocked_run = z(B, dtype=np.int64)  # blocked steps in a row, up to and including the last one
         self.key = z(B, dtype=np.uint64)
         # last step's sensor values
         self.v_exec, self.omega = z(B), z(B)
@@ -226,7 +227,7 @@ class StoreWorld:
         self.x0[i], self.y0[i], self.theta0[i] = self.x[i], self.y[i], self.theta[i]
         self.cos_t[i], self.sin_t[i] = np.cos(self.theta[i]), np.sin(self.theta[i])
         self.tags_read[i] = False
-        self.n_read[i] = self.steps[i] = self.collisions[i] = 0
+        self.n_read[i] = self.steps[i] = self.collisions[i] = self.blocked_run[i] = 0
         self.v_exec[i] = self.omega[i] = 0.0
         self.bump[i] = False
         self.new_reads[i] = self.repeat_reads[i] = 0
@@ -253,6 +254,7 @@ class StoreWorld:
         self.omega = omega
         self.bump = blocked
         self.collisions += blocked
+        self.blocked_run = np.where(blocked, self.blocked_run + 1, 0)
         self.steps += 1
         if c.n_shoppers:
             self._move_shoppers()
@@ -260,7 +262,10 @@ class StoreWorld:
         self._lidar(None)
         if c.coverage_sectors:
             self._coverage.mark(self.x, self.y)
-        rewards = c.reward_new_tag * new + c.reward_collision * blocked + c.reward_step
+        collision = c.reward_collision * blocked
+        if c.collision_escalation:
+            collision = collision * (1.0 + c.collision_escalation * np.maximum(self.blocked_run - 1, 0))
+        rewards = c.reward_new_tag * new + collision + c.reward_step
         terminated = self.n_read == self.n_tags
         truncated = self.steps >= c.max_steps
         return rewards, terminated, truncated
