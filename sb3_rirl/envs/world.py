@@ -192,7 +192,7 @@ class StoreWorld:
         self.n_read = z(B, dtype=np.int64)
         self.steps = z(B, dtype=np.int64)
         self.collisions = z(B, dtype=np.int64)
-        self.blocked_run = z(B, dtype=np.int64)  # blocked steps in a row, up to and including the last one
+        self.blocked_run = z(B, dtype=np.int64)  # blocked steps in a row (counted with collision_escalation only)
         self.key = z(B, dtype=np.uint64)
         # last step's sensor values
         self.v_exec, self.omega = z(B), z(B)
@@ -254,7 +254,6 @@ class StoreWorld:
         self.omega = omega
         self.bump = blocked
         self.collisions += blocked
-        self.blocked_run = np.where(blocked, self.blocked_run + 1, 0)
         self.steps += 1
         if c.n_shoppers:
             self._move_shoppers()
@@ -263,7 +262,8 @@ class StoreWorld:
         if c.coverage_sectors:
             self._coverage.mark(self.x, self.y)
         collision = c.reward_collision * blocked
-        if c.collision_escalation:
+        if c.collision_escalation:  # the run is only counted where it is priced
+            self.blocked_run = np.where(blocked, self.blocked_run + 1, 0)
             collision = collision * (1.0 + c.collision_escalation * np.maximum(self.blocked_run - 1, 0))
         rewards = c.reward_new_tag * new + collision + c.reward_step
         terminated = self.n_read == self.n_tags
