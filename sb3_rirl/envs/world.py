@@ -192,9 +192,8 @@ class StoreWorld:
         self.n_read = z(B, dtype=np.int64)
         self.steps = z(B, dtype=np.int64)
         self.collisions = z(B, dtype=np.int64)
-        self.blocked_run = z(
-            B, dtype=np.int64
-        )  # blocked steps in a row (counted with collision_escalation only)
+        # blocked steps in a row (counted with collision_escalation only)
+        self.blocked_run = z(B, dtype=np.int64)
         self.key = z(B, dtype=np.uint64)
         # last step's sensor values
         self.v_exec, self.omega = z(B), z(B)
