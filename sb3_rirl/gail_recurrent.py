@@ -135,6 +135,8 @@ class DiscriminatorConfig:
     :param activation_fn: activation of those layers
     :param lstm_hidden_size: LSTM units (recurrent D only)
     :param n_lstm_layers: stacked LSTM layers (recurrent D only)
+    :param skip_connection: recurrent D only: its head also sees the current step's features beside the
+        LSTM output (a skip connection past the LSTM); ``False``: the LSTM output only, as in the paper
     :param window_length: steps per training window (recurrent D only; the MLP D trains on single steps);
         ``None``: 32, or ``n_steps`` when the rollout is shorter
     :param learning_rate: Adam learning rate: a float, a schedule of the progress remaining, or ``"lin_<x>"``
@@ -181,6 +183,7 @@ class DiscriminatorConfig:
     activation_fn: type[nn.Module] = nn.ReLU
     lstm_hidden_size: int = 128
     n_lstm_layers: int = 1
+    skip_connection: bool = False
     window_length: int | None = None
     learning_rate: float | str | Schedule = 3e-4
     n_updates: int = 4
@@ -200,6 +203,7 @@ class DiscriminatorConfig:
 _RECURRENT_ONLY = (
     "lstm_hidden_size",
     "n_lstm_layers",
+    "skip_connection",
     "window_length",
     "context",
     "context_stride",
@@ -304,6 +308,10 @@ def resolve_discriminator_kwargs(
         )
     positive_int("discriminator_kwargs['lstm_hidden_size']", cfg.lstm_hidden_size)
     positive_int("discriminator_kwargs['n_lstm_layers']", cfg.n_lstm_layers)
+    if not isinstance(cfg.skip_connection, (bool, np.bool_)):
+        raise ValueError(
+            f"discriminator_kwargs['skip_connection'] must be True or False, got {cfg.skip_connection!r}"
+        )
     window_length = cfg.window_length if cfg.window_length is not None else min(32, int(n_steps))
     positive_int("discriminator_kwargs['window_length']", window_length)
     if recurrent and window_length > n_steps:
@@ -612,6 +620,8 @@ class AdversarialMixin(HostAlgorithm):
         }
         if self.discriminator_class.is_recurrent:
             disc_kwargs.update(lstm_hidden_size=cfg.lstm_hidden_size, n_lstm_layers=cfg.n_lstm_layers)
+            if cfg.skip_connection:  # only then, so a subclass without the argument still works
+                disc_kwargs["skip_connection"] = True
         self._disc_lr_schedule = _learning_rate_schedule(cfg.learning_rate)
         # D's initial weights come from their own seed and leave the global torch stream untouched
         with th.random.fork_rng(devices=[]):

@@ -166,7 +166,8 @@ def _online_logits(disc, obs, actions, starts, first=0):
                 out_t, state = disc.lstm(
                     feats[None], (state[0] * keep.view(1, -1, 1), state[1] * keep.view(1, -1, 1))
                 )
-                out.append(disc.head(out_t[0]).squeeze(-1).numpy())
+                head_in = th.cat([out_t[0], feats], -1) if disc.skip_connection else out_t[0]
+                out.append(disc.head(head_in).squeeze(-1).numpy())
             else:
                 out.append(disc.head(feats).squeeze(-1).numpy())
     return np.stack(out)
@@ -183,14 +184,16 @@ def test_carried_scoring_equals_stepping_d_online(demos, cls, discriminator_clas
     assert np.allclose(offline, _online_logits(disc, obs, actions, starts), atol=1e-5)
 
 
-@pytest.mark.parametrize("stride", [1, 3, 6])
-def test_windowed_scoring_equals_each_step_from_its_own_window(demos, stride):
+@pytest.mark.parametrize(("stride", "skip"), [(1, False), (3, False), (6, False), (3, True)])
+def test_windowed_scoring_equals_each_step_from_its_own_window(demos, stride, skip):
     """Each step scored from the window of ``window_length`` steps ending at its block's end (blocks of
-    ``stride`` steps per rollout), reaching back across rollouts, reset at episode starts."""
+    ``stride`` steps per rollout), reaching back across rollouts, reset at episode starts; also with the
+    head's skip connection past the LSTM."""
     length = 6
     disc, obs, actions, starts, offline = _scored_rollouts(
-        RIRL, demos, context="window", window_length=length, context_stride=stride
+        RIRL, demos, context="window", window_length=length, context_stride=stride, skip_connection=skip
     )
+    assert disc.skip_connection == skip
     expected = np.zeros_like(offline)
     for j in range(obs.shape[0]):
         rollout, k = divmod(j, N_STEPS)
@@ -574,6 +577,11 @@ def test_demonstrations_from_a_path(tmp_path, demos):
             "context_stride'\\] must be a positive",
         ),
         ({"discriminator_kwargs": {"input_noise": -0.1}}, ValueError, "input_noise"),
+        (
+            {"discriminator_kwargs": {"skip_connection": "yes"}},
+            ValueError,
+            r"'skip_connection'\] must be True or False, got 'yes'",
+        ),
         ({"discriminator_kwargs": {"burn_in": -1}}, ValueError, r"burn_in'\] must be an integer >= 0"),
     ],
 )
@@ -591,6 +599,10 @@ def test_mlp_discriminator_rejects_recurrent_keys_and_gail_rejects_mu():
         ValueError, match=r"unknown discriminator_kwargs key\(s\) \['window_length'\] for the MLP"
     ):
         IADRL("MlpPolicy", env, n_steps=N_STEPS, discriminator_kwargs={"window_length": 4})
+    with pytest.raises(
+        ValueError, match=r"unknown discriminator_kwargs key\(s\) \['skip_connection'\] for the MLP"
+    ):
+        IADRL("MlpPolicy", env, n_steps=N_STEPS, discriminator_kwargs={"skip_connection": True})
     with pytest.raises(TypeError, match="use IADRL to set mu"):
         GAIL("MlpPolicy", env, n_steps=N_STEPS, mu=0.5)
     assert GAIL("MlpPolicy", env, n_steps=N_STEPS, batch_size=16).mu == 0.0
@@ -692,14 +704,16 @@ def test_recording_with_the_registered_expert_leaves_global_rng_alone():
 def test_observation_slice_reaches_d_and_survives_save_and_load(demos, tmp_path):
     """``discriminator_kwargs["observation_slice"]``: D is built on the sliced features, trains on them and is
     saved and loaded with them (CartPoleNoVel observes 4 values, the velocities masked: D sees the first only)."""
-    kwargs = dict(TINY_RECURRENT_D, observation_slice=[0, 1])
+    kwargs = dict(TINY_RECURRENT_D, observation_slice=[0, 1], skip_connection=True)
     model = tiny_rirl(cartpole_env(), demos, discriminator_kwargs=kwargs)
     assert model.discriminator.observation_slice == (0, 1)
+    assert model.discriminator.skip_connection
     assert model.discriminator.input_dim == 1 + 2  # one observation feature, Discrete(2) one-hot
     model.learn(2 * 2 * N_STEPS)
     model.save(tmp_path / "m.zip")
     loaded = RIRL.load(tmp_path / "m.zip", env=cartpole_env(), demonstrations=demos)
     assert loaded.discriminator.observation_slice == (0, 1)
+    assert loaded.discriminator.skip_connection
     for a, b in zip(
         model.discriminator.state_dict().values(), loaded.discriminator.state_dict().values(), strict=True
     ):

@@ -56,9 +56,12 @@ def test_unsupported_spaces_fail_clearly(obs_space, act_space, match):
         RecurrentDiscriminator(obs_space, act_space)
 
 
-def test_sequence_logits_equal_windows_when_no_reset_and_reset_restarts_memory():
+@pytest.mark.parametrize("skip", [False, True])
+def test_sequence_logits_equal_windows_when_no_reset_and_reset_restarts_memory(skip):
     th.manual_seed(0)
-    d = RecurrentDiscriminator(OBS, spaces.Discrete(2), lstm_hidden_size=5, net_arch=[6])
+    d = RecurrentDiscriminator(
+        OBS, spaces.Discrete(2), lstm_hidden_size=5, net_arch=[6], skip_connection=skip
+    )
     feats = th.randn(2, 7, d.input_dim)
     windows = d.window_logits(feats)
     flat, _ = d.sequence_logits(feats.reshape(14, -1), th.zeros(14), d.initial_state(2))
@@ -69,6 +72,30 @@ def test_sequence_logits_equal_windows_when_no_reset_and_reset_restarts_memory()
     flat, _ = d.sequence_logits(feats.reshape(14, -1), starts.reshape(-1), d.initial_state(2))
     assert th.allclose(flat.reshape(2, 7)[0, 3:], d.window_logits(feats[:1, 3:])[0], atol=1e-6)
     assert th.allclose(flat.reshape(2, 7)[1], windows[1], atol=1e-6)
+
+
+@pytest.mark.parametrize("skip", [False, True])
+def test_skip_connection_gives_the_head_the_step_past_the_lstm(skip):
+    """With the LSTM silenced (zero weights: its output is 0), D without the skip connection scores every step
+    alike; with it, D scores each step from that step's own features, whatever came before."""
+    th.manual_seed(0)
+    d = RecurrentDiscriminator(
+        OBS, spaces.Discrete(2), lstm_hidden_size=5, net_arch=[6], skip_connection=skip
+    )
+    assert d.head[0].in_features == 5 + (d.input_dim if skip else 0)
+    with th.no_grad():
+        for p in d.lstm.parameters():
+            p.zero_()
+        feats = th.randn(3, 4, d.input_dim)
+        logits = d.window_logits(feats)
+        if not skip:
+            assert th.allclose(logits, logits[0, 0].expand_as(logits))
+            return
+        step_alone = d.window_logits(feats.reshape(12, 1, -1)).reshape(3, 4)  # each step a window of its own
+        assert th.allclose(logits, step_alone, atol=1e-6)
+        assert logits.std() > 0
+        flat, _ = d.sequence_logits(feats.reshape(12, -1), th.zeros(12), d.initial_state(3))
+        assert th.allclose(flat.reshape(3, 4), logits, atol=1e-6)
 
 
 @pytest.mark.parametrize("cls", [MlpDiscriminator, RecurrentDiscriminator])

@@ -239,6 +239,9 @@ class RecurrentDiscriminator(Discriminator):
 
     :param lstm_hidden_size: LSTM units (paper: 128)
     :param n_lstm_layers: stacked LSTM layers
+    :param skip_connection: the head also sees the current step's features beside the LSTM output, so D
+        can score a step as the MLP D does and use the history on top; ``False``: the LSTM output only
+        (the paper's D)
     """
 
     is_recurrent = True
@@ -252,10 +255,18 @@ class RecurrentDiscriminator(Discriminator):
         lstm_hidden_size: int = 128,
         n_lstm_layers: int = 1,
         observation_slice: tuple[int, int] | list[int] | None = None,
+        skip_connection: bool = False,
     ) -> None:
         super().__init__(observation_space, action_space, net_arch, activation_fn, observation_slice)
+        self.skip_connection = bool(skip_connection)
         self.lstm = nn.LSTM(self.input_dim, lstm_hidden_size, num_layers=n_lstm_layers)
-        self.head = self._head(lstm_hidden_size)
+        self.head = self._head(lstm_hidden_size + (self.input_dim if self.skip_connection else 0))
+
+    def _score(self, out: th.Tensor, features: th.Tensor) -> th.Tensor:
+        """Logits from the LSTM output ``out`` and the steps' own ``features`` (same leading dims)."""
+        if self.skip_connection:
+            out = th.cat([out, features], dim=-1)
+        return self.head(out).squeeze(-1)
 
     def initial_state(self, n_envs: int, device: th.device | str = "cpu") -> LSTMState:
         shape = (self.lstm.num_layers, n_envs, self.lstm.hidden_size)
@@ -263,8 +274,9 @@ class RecurrentDiscriminator(Discriminator):
 
     def window_logits(self, features: th.Tensor, state: LSTMState | None = None) -> th.Tensor:
         # (n, L, F) -> (L, n, F); masked positions only follow the valid ones (causal)
-        out, _ = self.lstm(features.transpose(0, 1), state)
-        return self.head(out).squeeze(-1).transpose(0, 1)
+        steps = features.transpose(0, 1)
+        out, _ = self.lstm(steps, state)
+        return self._score(out, steps).transpose(0, 1)
 
     def window_state(self, features: th.Tensor, state: LSTMState | None = None) -> LSTMState:
         """The state after running windows ``(n, L, input_dim)`` from ``state`` (``None``: zero)."""
@@ -305,7 +317,7 @@ class RecurrentDiscriminator(Discriminator):
     ) -> tuple[th.Tensor, LSTMState | None]:
         assert state is not None, "the recurrent discriminator needs a state (initial_state(n_envs))"
         out, new_state = process_sequence(features, state, episode_starts, self.lstm)
-        return self.head(out).squeeze(-1), new_state
+        return self._score(out, features), new_state
 
     def bounded_logits(
         self, features: th.Tensor, episode_starts: th.Tensor, n_history: int, context: int, stride: int = 1
@@ -338,7 +350,7 @@ class RecurrentDiscriminator(Discriminator):
         n_windows = n_seq * len(ends)
         state = self.initial_state(n_windows, features.device)
         out, _ = process_sequence(windows, state, starts.reshape(-1), self.lstm)
-        logits = self.head(out).squeeze(-1).reshape(n_seq, len(ends), context)
+        logits = self._score(out, windows).reshape(n_seq, len(ends), context)
         # step j lies in block j // stride, at position context - (end of its block - j) of its window
         step = np.arange(n_steps)
         block = step // stride
