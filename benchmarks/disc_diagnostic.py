@@ -13,11 +13,16 @@ trained). It also reports, over the policy episodes, the correlation of the epis
 env return (does D still reward progress?), and the share of the compound reward that is the env's,
 ``E|mu r_env| / (E|mu r_env| + E|(1 - mu) r_im|)``, for the scale-consistent mix (raw env reward; what the
 algorithms do now) and for the earlier mix of VecNormalize's normalised env reward with the raw ``r_im``.
+For a recurrent D it also measures how far back D looks: each step's logit from a window of only the last
+``k`` steps of its episode against its logit with the state carried from the episode's start (``memory``
+rows: mean absolute difference and correlation, over the expert and policy episodes; a D that ignores
+everything older than ``k`` steps gives 0 and 1).
 
     python benchmarks/disc_diagnostic.py --env CartPoleNoVel-v1 \\
         --runs rirl=runs/cp/runs/rirl iadrl=runs/cp/runs/iadrl --episodes 20 --out docs/results/diagnostic_cartpole
 
-Writes ``diagnostic_bins.csv``, ``diagnostic_runs.csv``, ``diagnostic.md`` and ``diagnostic.png`` in OUT.
+Writes ``diagnostic_bins.csv``, ``diagnostic_runs.csv``, ``diagnostic_memory.csv`` (recurrent D only),
+``diagnostic.md`` and ``diagnostic.png`` in OUT.
 """
 
 from __future__ import annotations
@@ -35,7 +40,9 @@ import torch as th
 from sb3_rirl.demos import Demonstrations, record
 from sb3_rirl.experiments import evaluation, zoo
 from sb3_rirl.gail_recurrent import CONTEXTS, imitation_reward
+from sb3_rirl.networks.discriminator import RecurrentDiscriminator
 
+MEMORY_WINDOWS = (1, 2, 4, 8, 16, 32)
 EXPERT_SEED = 70_000  # held-out: demonstrations are recorded from seeds derived from the model's seed
 POLICY_SEED = 80_000
 
@@ -72,10 +79,45 @@ def _return_scale(run: Path, env_id: str) -> float:
     return 1.0
 
 
+def last_k_logits(model: Any, obs: Any, actions: np.ndarray, k: int) -> np.ndarray:
+    """The recurrent D's logit of every step of one episode from a window of its last ``k`` steps only
+    (from a zero state; fewer at the episode's start)."""
+    disc = model.discriminator
+    assert isinstance(disc, RecurrentDiscriminator), "only a recurrent D has a memory to measure"
+    n = int(np.asarray(actions).shape[0])
+    with th.no_grad():
+        features = model._features(obs, np.asarray(actions), (n,))
+        padded = th.cat([features.new_zeros(k - 1, features.shape[1]), features])[None]
+        starts = th.zeros(1, n + k - 1, device=features.device)
+        starts[0, k - 1] = 1.0  # the episode starts after the padding: the padding is never context
+        return disc.bounded_logits(padded, starts, k - 1, k, 1)[0].cpu().numpy()
+
+
+def memory_rows(
+    label: str,
+    seed: int,
+    model: Any,
+    episodes: list[dict[str, Any]],
+    windows: tuple[int, ...] = MEMORY_WINDOWS,
+) -> list[dict[str, Any]]:
+    """Per window length ``k``: how the logits from the last ``k`` steps differ from the carried ones."""
+    carried = [model.discriminator_logits(ep["obs"], ep["actions"], context="carried") for ep in episodes]
+    rows = []
+    for k in windows:
+        short = [last_k_logits(model, ep["obs"], ep["actions"], k) for ep in episodes]
+        a, b = np.concatenate(short), np.concatenate(carried)
+        rows.append({
+            "label": label, "seed": seed, "window": k, "mean_abs_diff": float(np.mean(np.abs(a - b))),
+            "corr": float(np.corrcoef(a, b)[0, 1]) if a.std() > 0 and b.std() > 0 else float("nan"),
+            "carried_logit_std": float(b.std()),
+        })  # fmt: skip
+    return rows
+
+
 def diagnose_run(
     label: str, run: Path, env_id: str, n_episodes: int, bin_size: int
-) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
-    """Bin rows and per-run rows for one trained run."""
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]], list[dict[str, Any]]]:
+    """Bin rows, per-run rows and (recurrent D) memory rows for one trained run."""
     model, normalize = evaluation.load_model(run / "zoo", env_id)
     contexts = CONTEXTS if model.discriminator.is_recurrent else ("none",)
     expert = _episodes(record(env_id, n_episodes=n_episodes, seed=EXPERT_SEED), normalize)
@@ -132,7 +174,8 @@ def diagnose_run(
             if env_size + im_size else float("nan"),
             "return_scale": scale,
         })  # fmt: skip
-    return bins, runs
+    memory = memory_rows(label, seed, model, expert + policy) if model.discriminator.is_recurrent else []
+    return bins, runs, memory
 
 
 def _write(path: Path, rows: list[dict[str, Any]]) -> None:
@@ -154,7 +197,13 @@ def _mean_ci(values: list[float]) -> str:
     return f"{mean:.2f} ± {half:.2f}"
 
 
-def report(out: Path, bins: list[dict[str, Any]], runs: list[dict[str, Any]], env_id: str) -> None:
+def report(
+    out: Path,
+    bins: list[dict[str, Any]],
+    runs: list[dict[str, Any]],
+    env_id: str,
+    memory: list[dict[str, Any]] | None = None,
+) -> None:
     """``diagnostic.md`` (tables, mean ± 95 % interval over seeds) and ``diagnostic.png``."""
     import matplotlib
 
@@ -194,6 +243,26 @@ def report(out: Path, bins: list[dict[str, Any]], runs: list[dict[str, Any]], en
                 parts.append(f"{np.mean(vals):.2f}" if vals else "-")
             cells.append(" / ".join(parts))
         lines.append(f"| {label}, {context} | " + " | ".join(cells) + " |")
+    if memory:
+        windows = sorted({m["window"] for m in memory})
+        lines += [
+            "",
+            "The recurrent D's memory: each step scored from its episode's last k steps only, against the "
+            "state carried from the episode's start (mean |logit difference| / correlation, expert and "
+            "policy episodes, mean over seeds; the carried logits' std in brackets):",
+            "",
+            "| D (run) | " + " | ".join(f"k = {k}" for k in windows) + " |",
+            "|---|" + "---|" * len(windows),
+        ]
+        for label in sorted({m["label"] for m in memory}):
+            ms = [m for m in memory if m["label"] == label]
+            std = np.mean([m["carried_logit_std"] for m in ms])
+            cells = [
+                f"{np.mean([m['mean_abs_diff'] for m in ms if m['window'] == k]):.3f} / "
+                f"{np.mean([m['corr'] for m in ms if m['window'] == k]):.3f}"
+                for k in windows
+            ]
+            lines.append(f"| {label} ({std:.3f}) | " + " | ".join(cells) + " |")
     (out / "diagnostic.md").write_text("\n".join(lines) + "\n")
 
     fig, axes = plt.subplots(1, 2, figsize=(13, 4.5))
@@ -238,15 +307,16 @@ def main() -> None:
     zoo.register()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    bins, runs = [], []
+    bins, runs, memory = [], [], []
     for item in args.runs:
         label, _, folder = item.partition("=")
         for run in sorted(Path(folder).glob("seed_*")):
             if not (run / "done.json").is_file():
                 continue
-            b, r = diagnose_run(label, run, args.env, args.episodes, args.bin_size)
+            b, r, m = diagnose_run(label, run, args.env, args.episodes, args.bin_size)
             bins += b
             runs += r
+            memory += m
             print(f"{label} {run.name}: " + "; ".join(
                 f"{x['context']} corr {x['corr_r_im_return']:.2f} share {x['env_share_raw_mix']:.2f}" for x in r
             ))  # fmt: skip
@@ -254,7 +324,9 @@ def main() -> None:
         raise SystemExit("no finished runs (done.json) under the given folders")
     _write(out / "diagnostic_bins.csv", bins)
     _write(out / "diagnostic_runs.csv", runs)
-    report(out, bins, runs, args.env)
+    if memory:
+        _write(out / "diagnostic_memory.csv", memory)
+    report(out, bins, runs, args.env, memory)
     print((out / "diagnostic.md").read_text())
 
 

@@ -137,6 +137,9 @@ class DiscriminatorConfig:
     :param n_lstm_layers: stacked LSTM layers (recurrent D only)
     :param skip_connection: recurrent D only: its head also sees the current step's features beside the
         LSTM output (a skip connection past the LSTM); ``False``: the LSTM output only, as in the paper
+    :param lstm_actions: recurrent D only: its LSTM runs over observations and actions (the paper's D);
+        ``False``: over the observations only, the step's action joining the LSTM output at the head (D
+        then does not see the history of a sampled policy's actions)
     :param window_length: steps per training window (recurrent D only; the MLP D trains on single steps);
         ``None``: 32, or ``n_steps`` when the rollout is shorter
     :param learning_rate: Adam learning rate: a float, a schedule of the progress remaining, or ``"lin_<x>"``
@@ -184,6 +187,7 @@ class DiscriminatorConfig:
     lstm_hidden_size: int = 128
     n_lstm_layers: int = 1
     skip_connection: bool = False
+    lstm_actions: bool = True
     window_length: int | None = None
     learning_rate: float | str | Schedule = 3e-4
     n_updates: int = 4
@@ -204,6 +208,7 @@ _RECURRENT_ONLY = (
     "lstm_hidden_size",
     "n_lstm_layers",
     "skip_connection",
+    "lstm_actions",
     "window_length",
     "context",
     "context_stride",
@@ -308,10 +313,11 @@ def resolve_discriminator_kwargs(
         )
     positive_int("discriminator_kwargs['lstm_hidden_size']", cfg.lstm_hidden_size)
     positive_int("discriminator_kwargs['n_lstm_layers']", cfg.n_lstm_layers)
-    if not isinstance(cfg.skip_connection, (bool, np.bool_)):
-        raise ValueError(
-            f"discriminator_kwargs['skip_connection'] must be True or False, got {cfg.skip_connection!r}"
-        )
+    for key in ("skip_connection", "lstm_actions"):
+        if not isinstance(getattr(cfg, key), (bool, np.bool_)):
+            raise ValueError(
+                f"discriminator_kwargs['{key}'] must be True or False, got {getattr(cfg, key)!r}"
+            )
     window_length = cfg.window_length if cfg.window_length is not None else min(32, int(n_steps))
     positive_int("discriminator_kwargs['window_length']", window_length)
     if recurrent and window_length > n_steps:
@@ -620,8 +626,11 @@ class AdversarialMixin(HostAlgorithm):
         }
         if self.discriminator_class.is_recurrent:
             disc_kwargs.update(lstm_hidden_size=cfg.lstm_hidden_size, n_lstm_layers=cfg.n_lstm_layers)
-            if cfg.skip_connection:  # only then, so a subclass without the argument still works
+            # only when set, so a subclass without these arguments still works
+            if cfg.skip_connection:
                 disc_kwargs["skip_connection"] = True
+            if not cfg.lstm_actions:
+                disc_kwargs["lstm_actions"] = False
         self._disc_lr_schedule = _learning_rate_schedule(cfg.learning_rate)
         # D's initial weights come from their own seed and leave the global torch stream untouched
         with th.random.fork_rng(devices=[]):

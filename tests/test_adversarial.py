@@ -160,13 +160,23 @@ def _online_logits(disc, obs, actions, starts, first=0):
         for t in range(first, obs.shape[0]):
             feats = disc.features(th.as_tensor(obs[t]), th.as_tensor(actions[t]), (n_envs,))
             if disc.is_recurrent:
+                n_obs = disc.input_dim - disc._action_feature_dim()
+                lstm_in = feats if disc.lstm_actions else feats[:, :n_obs]
+                # what the head sees of the step itself: all of it, its action (LSTM over observations) or nothing
+                step_part = (
+                    feats
+                    if disc.skip_connection
+                    else feats[:, n_obs:]
+                    if not disc.lstm_actions
+                    else feats[:, :0]
+                )
                 keep = (1.0 - th.as_tensor(starts[t] if t > first else 1.0, dtype=th.float32)) * th.ones(
                     n_envs
                 )
                 out_t, state = disc.lstm(
-                    feats[None], (state[0] * keep.view(1, -1, 1), state[1] * keep.view(1, -1, 1))
+                    lstm_in[None], (state[0] * keep.view(1, -1, 1), state[1] * keep.view(1, -1, 1))
                 )
-                head_in = th.cat([out_t[0], feats], -1) if disc.skip_connection else out_t[0]
+                head_in = th.cat([out_t[0], step_part], -1)
                 out.append(disc.head(head_in).squeeze(-1).numpy())
             else:
                 out.append(disc.head(feats).squeeze(-1).numpy())
@@ -184,16 +194,27 @@ def test_carried_scoring_equals_stepping_d_online(demos, cls, discriminator_clas
     assert np.allclose(offline, _online_logits(disc, obs, actions, starts), atol=1e-5)
 
 
-@pytest.mark.parametrize(("stride", "skip"), [(1, False), (3, False), (6, False), (3, True)])
-def test_windowed_scoring_equals_each_step_from_its_own_window(demos, stride, skip):
+@pytest.mark.parametrize(
+    ("stride", "skip", "lstm_actions"),
+    [
+        (1, False, True),
+        (3, False, True),
+        (6, False, True),
+        (3, True, True),
+        (3, False, False),
+        (1, True, False),
+    ],
+)
+def test_windowed_scoring_equals_each_step_from_its_own_window(demos, stride, skip, lstm_actions):
     """Each step scored from the window of ``window_length`` steps ending at its block's end (blocks of
     ``stride`` steps per rollout), reaching back across rollouts, reset at episode starts; also with the
-    head's skip connection past the LSTM."""
+    head's skip connection past the LSTM and with the LSTM over observations only."""
     length = 6
     disc, obs, actions, starts, offline = _scored_rollouts(
-        RIRL, demos, context="window", window_length=length, context_stride=stride, skip_connection=skip
-    )
-    assert disc.skip_connection == skip
+        RIRL, demos, context="window", window_length=length, context_stride=stride, skip_connection=skip,
+        lstm_actions=lstm_actions,
+    )  # fmt: skip
+    assert (disc.skip_connection, disc.lstm_actions) == (skip, lstm_actions)
     expected = np.zeros_like(offline)
     for j in range(obs.shape[0]):
         rollout, k = divmod(j, N_STEPS)
@@ -577,6 +598,11 @@ def test_demonstrations_from_a_path(tmp_path, demos):
             "context_stride'\\] must be a positive",
         ),
         ({"discriminator_kwargs": {"input_noise": -0.1}}, ValueError, "input_noise"),
+        (
+            {"discriminator_kwargs": {"lstm_actions": 0}},
+            ValueError,
+            r"'lstm_actions'\] must be True or False, got 0",
+        ),
         (
             {"discriminator_kwargs": {"skip_connection": "yes"}},
             ValueError,

@@ -98,6 +98,34 @@ def test_skip_connection_gives_the_head_the_step_past_the_lstm(skip):
         assert th.allclose(flat.reshape(3, 4), logits, atol=1e-6)
 
 
+@pytest.mark.parametrize("skip", [False, True])
+def test_lstm_over_observations_only_forgets_past_actions_not_past_observations(skip):
+    """``lstm_actions=False``: the LSTM runs over the observation features, the step's action joins at the head:
+    a past action changes nothing later, a past observation and the step's own action do."""
+    th.manual_seed(0)
+    act = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+    d = RecurrentDiscriminator(
+        OBS, act, lstm_hidden_size=5, net_arch=[6], skip_connection=skip, lstm_actions=False
+    )
+    assert d.lstm.input_size == 3 and d.head[0].in_features == 5 + (5 if skip else 2)
+    obs, actions = th.rand(2, 6, 3), th.rand(2, 6, 2) * 2 - 1
+    with th.no_grad():
+        base = d.window_logits(d.features(obs, actions, (2, 6)))
+        past_action = actions.clone()
+        past_action[:, 2] = -past_action[:, 2]
+        changed = d.window_logits(d.features(obs, past_action, (2, 6)))
+        assert th.equal(changed[:, 3:], base[:, 3:]) and not th.allclose(changed[:, 2], base[:, 2])
+        past_obs = obs.clone()
+        past_obs[:, 2] += 0.5
+        assert not th.allclose(d.window_logits(d.features(past_obs, actions, (2, 6)))[:, 3:], base[:, 3:])
+        flat, _ = d.sequence_logits(
+            d.features(obs, actions, (2, 6)).reshape(12, -1), th.zeros(12), d.initial_state(2)
+        )
+        assert th.allclose(flat.reshape(2, 6), base, atol=1e-6)
+    paper = RecurrentDiscriminator(OBS, act, lstm_hidden_size=5, net_arch=[6])
+    assert paper.lstm.input_size == 5 and paper.head[0].in_features == 5
+
+
 @pytest.mark.parametrize("cls", [MlpDiscriminator, RecurrentDiscriminator])
 def test_discriminator_separates_expert_from_random_data(cls):
     """Toy set: expert obs near +0.5 with action 1, 'policy' uniform obs with random actions."""

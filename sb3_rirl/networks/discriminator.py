@@ -242,6 +242,9 @@ class RecurrentDiscriminator(Discriminator):
     :param skip_connection: the head also sees the current step's features beside the LSTM output, so D
         can score a step as the MLP D does and use the history on top; ``False``: the LSTM output only
         (the paper's D)
+    :param lstm_actions: the LSTM runs over observations and actions (the paper's D); ``False``: over the
+        observations only, and the step's action joins the LSTM output at the head, so D scores
+        ``(a_t, o_1..o_t)`` without the history of the actions (a sampled policy's jitter)
     """
 
     is_recurrent = True
@@ -256,16 +259,28 @@ class RecurrentDiscriminator(Discriminator):
         n_lstm_layers: int = 1,
         observation_slice: tuple[int, int] | list[int] | None = None,
         skip_connection: bool = False,
+        lstm_actions: bool = True,
     ) -> None:
         super().__init__(observation_space, action_space, net_arch, activation_fn, observation_slice)
         self.skip_connection = bool(skip_connection)
-        self.lstm = nn.LSTM(self.input_dim, lstm_hidden_size, num_layers=n_lstm_layers)
-        self.head = self._head(lstm_hidden_size + (self.input_dim if self.skip_connection else 0))
+        self.lstm_actions = bool(lstm_actions)
+        #: features are (observation, action): the LSTM sees the whole of them or the observation part
+        self.lstm_input_dim = (
+            self.input_dim if self.lstm_actions else self.input_dim - self._action_feature_dim()
+        )
+        #: the head sees the LSTM output and the last ``head_step_dim`` features of the step itself
+        self.head_step_dim = self.input_dim if self.skip_connection else self.input_dim - self.lstm_input_dim
+        self.lstm = nn.LSTM(self.lstm_input_dim, lstm_hidden_size, num_layers=n_lstm_layers)
+        self.head = self._head(lstm_hidden_size + self.head_step_dim)
+
+    def _lstm_in(self, features: th.Tensor) -> th.Tensor:
+        """The part of ``features`` the LSTM runs over."""
+        return features if self.lstm_actions else features[..., : self.lstm_input_dim]
 
     def _score(self, out: th.Tensor, features: th.Tensor) -> th.Tensor:
         """Logits from the LSTM output ``out`` and the steps' own ``features`` (same leading dims)."""
-        if self.skip_connection:
-            out = th.cat([out, features], dim=-1)
+        if self.head_step_dim:
+            out = th.cat([out, features[..., self.input_dim - self.head_step_dim :]], dim=-1)
         return self.head(out).squeeze(-1)
 
     def initial_state(self, n_envs: int, device: th.device | str = "cpu") -> LSTMState:
@@ -275,12 +290,12 @@ class RecurrentDiscriminator(Discriminator):
     def window_logits(self, features: th.Tensor, state: LSTMState | None = None) -> th.Tensor:
         # (n, L, F) -> (L, n, F); masked positions only follow the valid ones (causal)
         steps = features.transpose(0, 1)
-        out, _ = self.lstm(steps, state)
+        out, _ = self.lstm(self._lstm_in(steps), state)
         return self._score(out, steps).transpose(0, 1)
 
     def window_state(self, features: th.Tensor, state: LSTMState | None = None) -> LSTMState:
         """The state after running windows ``(n, L, input_dim)`` from ``state`` (``None``: zero)."""
-        _, new_state = self.lstm(features.transpose(0, 1), state)
+        _, new_state = self.lstm(self._lstm_in(features).transpose(0, 1), state)
         return new_state
 
     def grid_states(
@@ -296,7 +311,7 @@ class RecurrentDiscriminator(Discriminator):
             keep = (1.0 - episode_starts[:, t]).view(1, -1, 1)
             hs.append(h * keep)
             cs.append(c * keep)
-            chunk = features[:, t : t + interval]
+            chunk = self._lstm_in(features[:, t : t + interval])
             _, (h, c) = process_sequence(
                 chunk.reshape(-1, chunk.shape[-1]), (h, c), episode_starts[:, t : t + interval], self.lstm
             )
@@ -307,7 +322,7 @@ class RecurrentDiscriminator(Discriminator):
         ``(n, B)`` marks, per sequence, a run of steps that ends at the last one (the state is held before)."""
         h, c = state
         for k in range(features.shape[1]):
-            _, (h_next, c_next) = self.lstm(features[:, k][None], (h, c))
+            _, (h_next, c_next) = self.lstm(self._lstm_in(features[:, k])[None], (h, c))
             step = active[:, k].view(1, -1, 1)
             h, c = th.where(step, h_next, h), th.where(step, c_next, c)
         return h, c
@@ -316,7 +331,7 @@ class RecurrentDiscriminator(Discriminator):
         self, features: th.Tensor, episode_starts: th.Tensor, state: LSTMState | None
     ) -> tuple[th.Tensor, LSTMState | None]:
         assert state is not None, "the recurrent discriminator needs a state (initial_state(n_envs))"
-        out, new_state = process_sequence(features, state, episode_starts, self.lstm)
+        out, new_state = process_sequence(self._lstm_in(features), state, episode_starts, self.lstm)
         return self._score(out, features), new_state
 
     def bounded_logits(
@@ -349,7 +364,7 @@ class RecurrentDiscriminator(Discriminator):
         starts[..., 0] = 1.0  # every window from a zero state
         n_windows = n_seq * len(ends)
         state = self.initial_state(n_windows, features.device)
-        out, _ = process_sequence(windows, state, starts.reshape(-1), self.lstm)
+        out, _ = process_sequence(self._lstm_in(windows), state, starts.reshape(-1), self.lstm)
         logits = self._score(out, windows).reshape(n_seq, len(ends), context)
         # step j lies in block j // stride, at position context - (end of its block - j) of its window
         step = np.arange(n_steps)
