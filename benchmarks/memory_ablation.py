@@ -10,6 +10,11 @@ LSTM state is zeroed at every k-th step of each episode, exactly as SB3 zeroes i
 (``0``: never reset, the policy as it was tested). ``k = 1`` leaves a memoryless policy: each action from
 the current observation alone. If the full-scan rate holds up to small ``k``, the policy does not use
 what its LSTM could remember beyond ``k`` steps; if it falls, the memory carries what it needs.
+
+``--reset-on-bump`` adds a row per mode with the state zeroed instead at every step whose observation has
+the store's bump flag set (the move before was blocked): during a blocked run the policy then acts from
+the state it starts an episode with, as a memoryless policy would. If its stalls against obstacles go,
+they come from the states its LSTM reaches in a long blocked run.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ from typing import Any
 import numpy as np
 import torch as th
 
+from sb3_rirl.envs.world import OBS_BUMP
 from sb3_rirl.experiments.args import int_at_least
 from sb3_rirl.experiments.evaluation import evaluate_model, load_model, summarize
 
@@ -60,6 +66,31 @@ class ResetEvery:
         return getattr(self.model, name)
 
 
+class ResetOnBump:
+    """``model`` whose recurrent state is zeroed at every step whose observation has the bump flag set
+    (index ``OBS_BUMP`` of the flat store observation, or of its ``"obs"`` key), and at episode starts."""
+
+    def __init__(self, model: Any, index: int = OBS_BUMP) -> None:
+        self.model, self.index = model, index
+
+    def predict(
+        self,
+        observation: Any,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, Any]:
+        flat = observation["obs"] if isinstance(observation, dict) else observation
+        bumped = np.asarray(flat)[:, self.index] > 0.5
+        start = np.ones(len(bumped), bool) if episode_start is None else np.asarray(episode_start, bool)
+        return self.model.predict(
+            observation, state=state, episode_start=start | bumped, deterministic=deterministic
+        )
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.model, name)
+
+
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("model", help="a saved model (zip) or an rl-zoo3 run folder")
@@ -72,6 +103,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     )
     parser.add_argument("--modes", nargs="+", choices=["stochastic", "deterministic"], default=["stochastic"])
     parser.add_argument("--n-envs", type=int_at_least(1), default=8)
+    parser.add_argument(
+        "--reset-on-bump",
+        action="store_true",
+        help="also: the state zeroed at every bumped step (store envs)",
+    )
     return parser.parse_args(argv)
 
 
@@ -84,10 +120,11 @@ def main(argv: list[str] | None = None) -> None:
     print(f"{args.model} on {args.env}: {args.episodes} test episodes from seed {args.eval_seed}")
     print(
         f"{'reset every':>11s} {'mode':13s} {'full-scan %':>11s} {'mean unscanned %':>16s} {'median steps (finished)':>23s}"
+        f" {'> 500 collisions':>16s}"
     )
     for mode in args.modes:
-        for k in args.resets:
-            policy = model if k == 0 else ResetEvery(model, k)
+        for k in [*args.resets, *(["bump"] if args.reset_on_bump else [])]:
+            policy = model if k == 0 else ResetOnBump(model) if k == "bump" else ResetEvery(model, int(k))
             episodes = evaluate_model(
                 policy, args.env, args.episodes, args.eval_seed, mode == "deterministic", args.n_envs,
                 normalize_obs=normalize,
@@ -95,8 +132,9 @@ def main(argv: list[str] | None = None) -> None:
             s = summarize(episodes)
             median = s["median_steps_finished"]
             print(
-                f"{'never' if k == 0 else k:>11} {mode:13s} {100 * s['full_scan_rate']:11.1f} "
-                f"{s['mean_unscanned_pct']:16.1f} {'-' if math.isnan(median) else f'{median:.0f}':>23s}",
+                f"{'never' if k == 0 else 'on bump' if k == 'bump' else k:>11} {mode:13s} {100 * s['full_scan_rate']:11.1f} "
+                f"{s['mean_unscanned_pct']:16.1f} {'-' if math.isnan(median) else f'{median:.0f}':>23s} "
+                f"{sum(e.collisions > 500 for e in episodes):16d}",
                 flush=True,
             )
 

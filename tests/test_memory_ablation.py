@@ -64,3 +64,17 @@ def test_reset_every_step_is_the_zero_state_policy(ablation):
 def test_bad_interval_is_refused(ablation):
     with pytest.raises(ValueError, match="k must be >= 1"):
         ablation.ResetEvery(Recorder(), 0)
+
+
+def test_reset_on_bump_zeroes_the_state_exactly_at_bumped_steps_and_episode_starts(ablation):
+    model = Recorder()
+    policy = ablation.ResetOnBump(model, index=1)
+    bump = [[0, 0], [1, 0], [1, 0], [0, 1], [0, 0]]  # env 0 blocked at steps 1-2, env 1 at step 3
+    starts = [[True, True], [False, False], [False, False], [False, False], [True, False]]
+    for b, start in zip(bump, starts, strict=True):
+        obs = np.zeros((2, 3))
+        obs[:, 1] = b
+        policy.predict(obs, episode_start=np.array(start))
+    assert model.starts == [[True, True], [True, False], [True, False], [False, True], [True, False]]
+    policy.predict({"obs": np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 0.0]])}, episode_start=np.zeros(2, bool))
+    assert model.starts[-1] == [True, False]  # a Dict observation: the flag read from its "obs" key
