@@ -14,7 +14,7 @@ def action_noise(benchmark_module):
 
 
 def test_noise_is_scaled_inside_and_restored_after_even_on_error(action_noise):
-    model = PPO("MlpPolicy", make_vec_env("Pendulum-v1", n_envs=1, seed=0), n_steps=16, seed=0)
+    model = PPO("MlpPolicy", make_vec_env("Pendulum-v1", n_envs=1, seed=0), n_steps=16, batch_size=16, seed=0)
     before = model.policy.log_std.detach().clone()
     obs = th.zeros(1, 3)
     with action_noise.noise_scaled(model, 0.5):
@@ -30,7 +30,7 @@ def test_noise_is_scaled_inside_and_restored_after_even_on_error(action_noise):
 
 
 def test_a_policy_without_log_std_is_refused(action_noise):
-    model = PPO("MlpPolicy", make_vec_env("CartPole-v1", n_envs=1, seed=0), n_steps=16, seed=0)
+    model = PPO("MlpPolicy", make_vec_env("CartPole-v1", n_envs=1, seed=0), n_steps=16, batch_size=16, seed=0)
     with pytest.raises(ValueError, match="state-independent log_std"):
         with action_noise.noise_scaled(model, 0.5):
             pass
