@@ -31,18 +31,16 @@ from sb3_rirl.experiments.args import int_at_least
 from sb3_rirl.experiments.evaluation import evaluate_model, load_model, summarize
 
 
-class ResetEvery:
-    """``model`` whose recurrent state is zeroed at every ``k``-th step of each env's episode in ``predict``.
+class _StateResets:
+    """``model`` whose recurrent state is zeroed in ``predict`` at episode starts and wherever
+    :meth:`resets` says (it passes ``episode_start=True`` there); everything else is the model's."""
 
-    Counts the steps per env from the ``episode_start`` flags it is given (a flag restarts the count), and
-    passes ``episode_start=True`` where the count reaches a multiple of ``k``. Everything else is the model's.
-    """
+    def __init__(self, model: Any) -> None:
+        self.model = model
 
-    def __init__(self, model: Any, k: int) -> None:
-        if k < 1:
-            raise ValueError(f"reset interval k must be >= 1, got {k}")
-        self.model, self.k = model, k
-        self._steps: np.ndarray | None = None
+    def resets(self, observation: Any, start: np.ndarray) -> np.ndarray:
+        """The envs whose state is zeroed at this step, given the ones that start an episode."""
+        raise NotImplementedError
 
     def predict(
         self,
@@ -55,40 +53,47 @@ class ResetEvery:
             len(observation) if not isinstance(observation, dict) else len(next(iter(observation.values())))
         )
         start = np.ones(n_envs, bool) if episode_start is None else np.asarray(episode_start, bool).copy()
-        if self._steps is None or len(self._steps) != n_envs:
-            self._steps = np.zeros(n_envs, dtype=int)
-        self._steps[start] = 0
-        reset = start | ((self._steps > 0) & (self._steps % self.k == 0))
-        self._steps += 1
+        reset = self.resets(observation, start)
         return self.model.predict(observation, state=state, episode_start=reset, deterministic=deterministic)
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.model, name)
 
 
-class ResetOnBump:
-    """``model`` whose recurrent state is zeroed at every step whose observation has the bump flag set
-    (index ``OBS_BUMP`` of the flat store observation, or of its ``"obs"`` key), and at episode starts."""
+class ResetEvery(_StateResets):
+    """The state zeroed at every ``k``-th step of each env's episode.
+
+    Counts the steps per env from the ``episode_start`` flags it is given (a flag restarts the count), and
+    resets where the count reaches a multiple of ``k``.
+    """
+
+    def __init__(self, model: Any, k: int) -> None:
+        if k < 1:
+            raise ValueError(f"reset interval k must be >= 1, got {k}")
+        super().__init__(model)
+        self.k = k
+        self._steps: np.ndarray | None = None
+
+    def resets(self, observation: Any, start: np.ndarray) -> np.ndarray:
+        if self._steps is None or len(self._steps) != len(start):
+            self._steps = np.zeros(len(start), dtype=int)
+        self._steps[start] = 0
+        reset = start | ((self._steps > 0) & (self._steps % self.k == 0))
+        self._steps += 1
+        return reset
+
+
+class ResetOnBump(_StateResets):
+    """The state zeroed at every step whose observation has the bump flag set (index ``OBS_BUMP`` of the
+    flat store observation, or of its ``"obs"`` key), and at episode starts."""
 
     def __init__(self, model: Any, index: int = OBS_BUMP) -> None:
-        self.model, self.index = model, index
+        super().__init__(model)
+        self.index = index
 
-    def predict(
-        self,
-        observation: Any,
-        state: Any = None,
-        episode_start: np.ndarray | None = None,
-        deterministic: bool = False,
-    ) -> tuple[np.ndarray, Any]:
+    def resets(self, observation: Any, start: np.ndarray) -> np.ndarray:
         flat = observation["obs"] if isinstance(observation, dict) else observation
-        bumped = np.asarray(flat)[:, self.index] > 0.5
-        start = np.ones(len(bumped), bool) if episode_start is None else np.asarray(episode_start, bool)
-        return self.model.predict(
-            observation, state=state, episode_start=start | bumped, deterministic=deterministic
-        )
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self.model, name)
+        return start | (np.asarray(flat)[:, self.index] > 0.5)
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
