@@ -499,6 +499,9 @@ class AdversarialMixin(HostAlgorithm):
     :param n_demo_episodes: episodes recorded when ``demonstrations`` is None
     :param demo_expert: the registered expert that records them (``sb3_rirl.experts``): ``"scripted"``
         (the privileged planner) or ``"explorer"`` (acts on the robot's own observations only)
+    :param demo_noise: standard deviation of the Gaussian action noise of the expert that records them (added to
+        the expert's action, executed and stored; the registered store experts still finish with it, so the
+        demonstrations show collisions and the expert's answers to them; ``docs/expert.md``)
     :param discriminator_kwargs: see :class:`DiscriminatorConfig`
     :param discriminator_class: D's network: ``None`` (the algorithm's own: an LSTM D for RIRL, an MLP D for
         IADRL and GAIL), ``"lstm"``, ``"mlp"`` or a :class:`~sb3_rirl.networks.discriminator.Discriminator` subclass
@@ -522,6 +525,7 @@ class AdversarialMixin(HostAlgorithm):
         normalize_imitation_reward: bool = False,
         n_demo_episodes: int = 50,
         demo_expert: str = "scripted",
+        demo_noise: float = 0.0,
         discriminator_kwargs: dict[str, Any] | None = None,
         discriminator_class: type[Discriminator] | str | None = None,
         _init_setup_model: bool = True,
@@ -543,6 +547,7 @@ class AdversarialMixin(HostAlgorithm):
         self.normalize_imitation_reward = normalize_imitation_reward
         self.n_demo_episodes = n_demo_episodes
         self.demo_expert = demo_expert
+        self.demo_noise = demo_noise
         self.discriminator_kwargs = discriminator_kwargs
         self.discriminator_class = resolve_discriminator_class(
             discriminator_class, type(self).discriminator_class
@@ -609,6 +614,18 @@ class AdversarialMixin(HostAlgorithm):
         n_demo = self.n_demo_episodes
         if isinstance(n_demo, bool) or not isinstance(n_demo, (int, np.integer)) or n_demo < 1:
             raise ValueError(f"n_demo_episodes must be a positive integer, got {n_demo!r}")
+        noise = self.demo_noise
+        if (
+            isinstance(noise, bool)
+            or not isinstance(noise, (int, float, np.floating))
+            or not 0 <= noise < math.inf
+        ):
+            raise ValueError(f"demo_noise must be a finite number >= 0, got {noise!r}")
+        if noise and self.demonstrations is not None:
+            raise ValueError(
+                "demo_noise is the noise of the expert that records the demonstrations (demonstrations=None); "
+                "these demonstrations are given, record them with noise instead (sb3_rirl.demos.record(..., noise=))"
+            )
         check_discriminator_spaces(self.observation_space, self.action_space)
 
     def _derived_seed(self, stream: int) -> int:
@@ -750,6 +767,7 @@ class AdversarialMixin(HostAlgorithm):
                     expert=self.demo_expert,
                     n_episodes=int(self.n_demo_episodes),
                     seed=self._derived_seed(3),
+                    noise=float(self.demo_noise),
                 )
             finally:
                 demo_env.close()

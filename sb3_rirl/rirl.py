@@ -36,6 +36,7 @@ class RIRL(ImitationMixin, RecurrentPPO):
     :param imitation_reward_clip: clip r_im to ``[-c, c]`` (None: off)
     :param normalize_imitation_reward: standardise r_im with running statistics
     :param n_demo_episodes: episodes recorded when ``demonstrations`` is None
+    :param demo_noise: action noise of the expert that records them (0, the default: none)
     :param discriminator_kwargs: see :class:`~sb3_rirl.gail_recurrent.DiscriminatorConfig` (default: LSTM 128,
         two 128-unit layers, Adam 3e-4, 4 updates of 16 windows of 32 steps per rollout)
     :param bc_warm_start: ``None`` (default, off), ``True`` or a dict: behaviour-cloning warm start of the

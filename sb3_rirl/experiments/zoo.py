@@ -87,8 +87,9 @@ def _adversarial_keys() -> tuple[str, ...]:
 
 #: hyperparameters only the adversarial algorithms take (mu, reward_form, discriminator_kwargs, ...)
 ADVERSARIAL_KEYS = _adversarial_keys()
-#: ``demonstrations: {expert: NAME, episodes: N}``: ``scripted`` / ``registered`` (the env id's default, privileged
-#: expert) or ``explorer`` (the observation-consistent one, passed on as ``demo_expert``)
+#: ``demonstrations: {expert: NAME, episodes: N, noise: S}``: ``scripted`` / ``registered`` (the env id's default,
+#: privileged expert) or ``explorer`` (the observation-consistent one, passed on as ``demo_expert``); ``noise``: the
+#: expert's action noise (``demo_noise``)
 REGISTERED_EXPERT_NAMES = ("scripted", "registered", "explorer")
 
 
@@ -106,7 +107,8 @@ def translate_adversarial(algo: str, hyperparams: dict[str, Any]) -> dict[str, A
 
     ``demonstrations``: a path string is kept (``~`` expanded); ``None`` is kept; a mapping
     ``{expert: scripted, episodes: N}`` becomes ``demonstrations=None, n_demo_episodes=N`` (the algorithm
-    records N episodes from the expert registered for the env id at its first ``learn()``);
+    records N episodes from the expert registered for the env id at its first ``learn()``; ``noise: S`` becomes
+    ``demo_noise=S``, the recording expert's action noise);
     ``{path: P}`` becomes ``demonstrations=P``. Adversarial keys given to a non-adversarial algorithm are an
     error rather than a constructor crash.
     """
@@ -127,10 +129,16 @@ def translate_adversarial(algo: str, hyperparams: dict[str, Any]) -> dict[str, A
         hyperparams["discriminator_kwargs"] = dict(disc or {})
     demos = hyperparams.get("demonstrations")
     if isinstance(demos, dict):
-        unknown = set(demos) - {"expert", "episodes", "path"}
+        unknown = set(demos) - {"expert", "episodes", "noise", "path"}
         if unknown:
             raise ValueError(
-                f"demonstrations: unknown keys {sorted(unknown)} (use a path, {{path: P}} or {{expert: scripted, episodes: N}})"
+                f"demonstrations: unknown keys {sorted(unknown)} (use a path, {{path: P}} or "
+                "{expert: scripted, episodes: N, noise: S})"
+            )
+        if "path" in demos and len(demos) > 1:
+            raise ValueError(
+                f"demonstrations: {{path: P}} takes no other keys, got {sorted(demos)} (the file's episodes are used "
+                "as recorded)"
             )
         if "path" in demos:
             hyperparams["demonstrations"] = os.path.expanduser(str(demos["path"]))
@@ -152,6 +160,12 @@ def translate_adversarial(algo: str, hyperparams: dict[str, Any]) -> dict[str, A
                 if not isinstance(episodes, int) or isinstance(episodes, bool) or episodes < 1:
                     raise ValueError(f"demonstrations.episodes must be a positive integer, got {episodes!r}")
                 hyperparams["n_demo_episodes"] = episodes
+            if "noise" in demos:
+                if "demo_noise" in hyperparams:
+                    raise ValueError(
+                        "give the demonstrations' noise once: demonstrations.noise or demo_noise"
+                    )
+                hyperparams["demo_noise"] = demos["noise"]  # validated by the algorithm
     elif isinstance(demos, str):
         hyperparams["demonstrations"] = os.path.expanduser(demos)
     elif demos is not None and not hasattr(demos, "observations"):

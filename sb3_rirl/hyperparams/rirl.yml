@@ -4,7 +4,7 @@
 #   reward_form           imitation reward from D: log_d | neg_log_1m_d | logit
 #   discriminator_kwargs  mapping passed to the discriminator (not eval'd, unlike policy_kwargs)
 #   discriminator_class   lstm (RIRL's default) | mlp (IADRL's and GAIL's): the kind of D
-#   demonstrations        a path to a saved Demonstrations file, or {expert: scripted, episodes: N}:
+#   demonstrations        a path to a saved Demonstrations file, or {expert: scripted, episodes: N[, noise: S]}:
 #                         recorded from the expert registered for the env id (sb3_rirl.experts) at the
 #                         first learn(). sb3_rirl.experiments.zoo translates the mapping into
 #                         demonstrations=None, n_demo_episodes=N before the model is built.
