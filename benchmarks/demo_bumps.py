@@ -51,6 +51,10 @@ def bump_figures(demos: Demonstrations) -> dict[str, Any]:
     }
 
 
+def _share(x: float) -> str:
+    return "-" if np.isnan(x) else f"{x:.0%}"
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("demos", nargs="+", help="saved Demonstrations (.npz) of a store env")
@@ -60,10 +64,10 @@ def main(argv: list[str] | None = None) -> None:
     for path in args.demos:
         demos = Demonstrations.load(path)
         f = bump_figures(demos)
-        shares = " / ".join(f"{f[k]:.0%}" for k in RECOVERIES)
+        shares = " / ".join(_share(f[k]) for k in RECOVERIES)
         print(
             f"| {path} | {demos.metadata.get('noise', 0.0)} | {f['steps']} | {f['bumped']} ({f['bumped_per_1k']:.1f}) "
-            f"| {shares} | {f['bumped_again']:.0%} |"
+            f"| {shares} | {_share(f['bumped_again'])} |"
         )
 
 
