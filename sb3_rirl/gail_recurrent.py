@@ -624,7 +624,8 @@ class AdversarialMixin(HostAlgorithm):
         if noise and self.demonstrations is not None:
             raise ValueError(
                 "demo_noise is the noise of the expert that records the demonstrations (demonstrations=None); "
-                "these demonstrations are given, record them with noise instead (sb3_rirl.demos.record(..., noise=))"
+                "these demonstrations are given: record them with noise instead (sb3_rirl.demos.record(..., noise=)), "
+                "or pass demo_noise=0 with them (also at load, for a model recorded with noise)"
             )
         check_discriminator_spaces(self.observation_space, self.action_space)
 

@@ -35,6 +35,10 @@ def test_an_algorithm_records_with_the_experts_noise_and_keeps_it(tmp_path):
     assert not np.array_equal(clean.actions[:n], recorded.actions[:n])
     model.save(tmp_path / "m.zip")
     assert RIRL.load(tmp_path / "m.zip").demo_noise == 0.5
+    with pytest.raises(ValueError, match="or pass demo_noise=0 with them"):
+        RIRL.load(tmp_path / "m.zip", demonstrations=clean)
+    again = RIRL.load(tmp_path / "m.zip", demonstrations=clean, demo_noise=0.0)
+    assert again.demo_noise == 0.0 and again.demonstrations is clean
 
 
 @pytest.mark.parametrize("bad", [-0.1, math.nan, math.inf, True, "0.3"])
