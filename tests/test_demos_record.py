@@ -95,6 +95,8 @@ def test_record_with_registered_expert_and_noise(count_expert):
     assert d.metadata["expert"].endswith("CountExpert")
     noisy = demos.record(COUNT_ID, n_episodes=4, seed=0, noise=0.7)
     assert noisy.metadata["noise"] == 0.7 and not noisy.infos["success"].any()
+    with pytest.raises(ValueError, match="store_action='intended' needs an expert that keeps its actions"):
+        demos.record(COUNT_ID, n_episodes=1, noise=0.7, store_action="intended")
 
 
 def test_record_errors():

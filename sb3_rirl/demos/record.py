@@ -19,6 +19,8 @@ from sb3_rirl.experts import DEFAULT_EXPERT, env_spec, expert_names, get_expert,
 from sb3_rirl.experts import env_id as _env_id
 
 ObsTransform = Callable[[Any], Any]
+#: what record(..., store_action=) can store: the action the env stepped with, or the expert's own before its noise
+STORE_ACTIONS = ("executed", "intended")
 # Final-step info keys that are not per-episode statistics.
 _SKIP_INFO = {
     "is_success",
@@ -92,6 +94,25 @@ def _resolve_expert(
     raise TypeError(
         f"expert must have an SB3 predict method or be a callable obs -> action, got {type(expert).__name__}"
     )
+
+
+def _labeller(policy: Any, name: str, intended: bool) -> Callable[[Any], Any]:
+    """What is stored for the action ``policy.predict`` returned: that action, or the expert's own before its
+    noise (its ``intended_actions``, set by every expert of :mod:`sb3_rirl.experts`)."""
+    if not intended:
+        return lambda action: action
+    if not hasattr(policy, "intended_actions"):
+        raise ValueError(
+            f"store_action='intended' needs an expert that keeps its actions before the noise in "
+            f"intended_actions after predict; {name} does not"
+        )
+
+    def intended_action(action: Any) -> Any:
+        if policy.intended_actions is None:
+            raise ValueError(f"{name} set no intended_actions in predict")
+        return policy.intended_actions
+
+    return intended_action
 
 
 def _env_action(action: Any, space: spaces.Space, batch: int | None) -> np.ndarray:
@@ -204,6 +225,7 @@ def _record_single(
     deterministic: bool,
     store: Callable[[Any], Any],
     bar: Any,
+    label: Callable[[Any], Any],
 ) -> _Episodes:
     eps = _Episodes()
     for i in range(n_episodes):
@@ -214,10 +236,11 @@ def _record_single(
             action, state = policy.predict(
                 obs, state=state, episode_start=np.array([start]), deterministic=deterministic
             )
+            stored = _env_action(label(action), env.action_space, None)
             action = _env_action(action, env.action_space, None)
             start = False
             ep_obs.append(store(obs))
-            ep_act.append(action)
+            ep_act.append(stored)
             obs, reward, terminated, truncated, info = env.step(action)
             ep_rew.append(float(reward))
             if terminated or truncated:
@@ -235,6 +258,7 @@ def _record_vec(
     deterministic: bool,
     store: Callable[[Any], Any],
     bar: Any,
+    label: Callable[[Any], Any],
 ) -> _Episodes:
     """Sub-env j contributes its first ``quota[j]`` episodes (fixed quotas: no bias towards short episodes)."""
     n = venv.num_envs
@@ -247,11 +271,12 @@ def _record_vec(
     state, starts = None, np.ones(n, dtype=bool)
     while any(d < q for d, q in zip(done, quota, strict=True)):
         actions, state = policy.predict(obs, state=state, episode_start=starts, deterministic=deterministic)
+        stored = _env_action(label(actions), venv.action_space, n)
         actions = _env_action(actions, venv.action_space, n)
         for j in range(n):
             if done[j] < quota[j]:
                 bufs[j][0].append(store(_index_obs(obs, j)))
-                bufs[j][1].append(actions[j])
+                bufs[j][1].append(stored[j])
         obs, rewards, dones, infos = venv.step(actions)
         for j in range(n):
             if done[j] >= quota[j]:
@@ -336,6 +361,7 @@ def record(
     store_env_id: str | None = None,
     observation_space: spaces.Space | None = None,
     noise: float = 0.0,
+    store_action: str = "executed",
     expert_name: str | None = None,
 ) -> Demonstrations:
     """Record ``n_episodes`` whole episodes of ``expert`` acting in ``env_or_id``.
@@ -360,7 +386,11 @@ def record(
     :param progress: show a tqdm progress bar (episodes).
     :param env_kwargs: ``gym.make`` overrides (only with an env id); recorded in the metadata.
     :param observation_space: the space of the stored (transformed) observations, when not ``store_env_id``'s.
-    :param noise: action noise of the registered expert (only with ``expert=None``).
+    :param noise: action noise of the registered expert (only with ``expert=None`` or a registered name).
+    :param store_action: which action is stored when the expert has noise: ``"executed"`` (the noisy action
+        the env stepped with, the default) or ``"intended"`` (the expert's own action before the noise, read
+        from its ``intended_actions``: DART-style labels, the expert's answer in the states its noise leads
+        to). The episodes are the same either way; only the stored actions differ.
     :param expert_name: name recorded in the metadata (default: the model's class, the callable's name, or
         ``registered:<factory>``).
     :return: the episodes with metadata (env ids, env kwargs and config, both spaces, expert, seed, versions)
@@ -369,10 +399,13 @@ def record(
     """
     if isinstance(n_episodes, bool) or not isinstance(n_episodes, (int, np.integer)) or n_episodes < 1:
         raise ValueError(f"n_episodes must be a positive integer, got {n_episodes!r}")
+    if store_action not in STORE_ACTIONS:
+        raise ValueError(f"store_action must be one of {STORE_ACTIONS}, got {store_action!r}")
     env, owned = _resolve_env(env_or_id, env_kwargs)
     try:
         recording_id = _env_id(env)
         policy, default_name = _resolve_expert(expert, env, recording_id, seed, noise)
+        label = _labeller(policy, default_name, store_action == "intended" and bool(noise))
 
         def transform_only(obs: Any) -> Any:
             return _stored_obs(obs, obs_transform, None)
@@ -395,6 +428,7 @@ def record(
             "expert": expert_name or default_name,
             "deterministic": bool(deterministic),
             "noise": float(noise),
+            "store_action": store_action,
             "obs_transform": None if obs_transform is None else _name_of(obs_transform),
             "seed": int(seed),
             "n_episodes": int(n_episodes),
@@ -405,13 +439,15 @@ def record(
         }
         with tqdm(total=int(n_episodes), disable=not progress, desc="recording", unit="ep") as bar:
             if isinstance(env, VecEnv):
-                eps = _record_vec(env, policy, int(n_episodes), int(seed), deterministic, store, bar)
+                eps = _record_vec(env, policy, int(n_episodes), int(seed), deterministic, store, bar, label)
             else:
-                eps = _record_single(env, policy, int(n_episodes), int(seed), deterministic, store, bar)
+                eps = _record_single(
+                    env, policy, int(n_episodes), int(seed), deterministic, store, bar, label
+                )
         return eps.build(metadata)
     finally:
         if owned:
             env.close()
 
 
-__all__ = ["record"]
+__all__ = ["STORE_ACTIONS", "record"]

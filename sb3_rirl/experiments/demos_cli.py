@@ -11,6 +11,7 @@ import gymnasium as gym
 
 import sb3_rirl  # noqa: F401  (registers the store environments)
 from sb3_rirl.demos import record
+from sb3_rirl.demos.record import STORE_ACTIONS
 from sb3_rirl.experiments import zoo
 from sb3_rirl.experiments.args import POSITIVE, SEED, add_env_kwargs, check_out_folder
 from sb3_rirl.experts import DEFAULT_EXPERT, expert_names, get_expert, registered_experts
@@ -30,6 +31,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--out", default=None, help="output .npz path (written atomically; omitted: just print the summary)"
     )
     parser.add_argument("--noise", type=float, default=0.0, help="action noise of the expert (default 0)")
+    parser.add_argument(
+        "--store-action",
+        choices=STORE_ACTIONS,
+        default="executed",
+        help="with --noise: store the noisy action the env executed (default) or the expert's own before the "
+        "noise (intended: DART-style labels for the states the noise leads to)",
+    )
     parser.add_argument(
         "--expert",
         default=DEFAULT_EXPERT,
@@ -72,6 +80,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             n_episodes=args.episodes,
             seed=args.seed,
             noise=args.noise,
+            store_action=args.store_action,
             progress=args.progress,
             env_kwargs=env_kwargs,
         )

@@ -30,7 +30,8 @@ class ScriptedExpert:
     :param seed: seed of the action-noise generator (controllers are deterministic)
     :param noise: standard deviation of Gaussian noise added to every action (then clipped to [-1, 1]), for
         deliberately imperfect demonstrations; applied whatever ``deterministic`` says, since it is a
-        property of the demonstrator, not exploration
+        property of the demonstrator, not exploration. ``intended_actions`` holds the last ``predict``'s
+        actions before the noise (DART-style labels, ``record(..., store_action="intended")``).
     """
 
     def __init__(
@@ -45,6 +46,7 @@ class ScriptedExpert:
         self.is_vec = isinstance(env, VecEnv)
         self.n_envs = env.num_envs if isinstance(env, VecEnv) else 1
         self.controllers = [make_controller() for _ in range(self.n_envs)]
+        self.intended_actions: np.ndarray | None = None
 
     def _privileged(self) -> list[Any]:
         """The privileged state of every (sub-)env, in order."""
@@ -78,6 +80,8 @@ class ScriptedExpert:
         privileged = self._privileged()
         actions = np.stack([c.act(p) for c, p in zip(self.controllers, privileged, strict=True)])
         actions = actions.astype(np.float32)
+        intended = np.clip(actions, -1.0, 1.0)
+        self.intended_actions = intended if batched else intended[0]
         if self.noise > 0:
             actions = actions + self.rng.normal(0.0, self.noise, size=actions.shape).astype(np.float32)
         actions = np.clip(actions, -1.0, 1.0)

@@ -1024,7 +1024,8 @@ class ExplorerExpert:
     :param n_envs: number of sub-envs (one controller, i.e. one map, each).
     :param seed: seed of the action-noise generator (the controllers are deterministic).
     :param noise: standard deviation of Gaussian noise added to every action (then clipped to [-1, 1]), as
-        for the scripted expert; applied whatever ``deterministic`` says.
+        for the scripted expert; applied whatever ``deterministic`` says (``intended_actions``: the last
+        ``predict``'s actions before it).
     :param params: controller tuning.
     :param batched: always return ``(n_envs, 2)`` (a VecEnv); ``None``: decided by the observation's shape.
     """
@@ -1051,6 +1052,7 @@ class ExplorerExpert:
         self.batched = batched
         self.obs_size = self.constants.obs_layout.size
         self.controllers = [ExplorerController(self.constants, self.params) for _ in range(n_envs)]
+        self.intended_actions: np.ndarray | None = None
 
     def reset(self) -> None:
         """Forget every episode in progress (the noise generator keeps its stream)."""
@@ -1083,6 +1085,8 @@ class ExplorerExpert:
             if starts[i] or _looks_like_a_new_episode(controller, row):
                 controller.reset()
             actions[i] = controller.step(row)
+        intended = np.clip(actions, -1.0, 1.0)
+        self.intended_actions = intended if batched else intended[0]
         if self.noise > 0:
             actions = actions + self.rng.normal(0.0, self.noise, size=actions.shape).astype(np.float32)
         actions = np.clip(actions, -1.0, 1.0)

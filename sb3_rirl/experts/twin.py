@@ -84,11 +84,14 @@ class TwinExpert:
 
     The expert contract of :mod:`sb3_rirl.experts`: ``predict`` with SB3's signature, bound to ``env``
     (a single env or a ``DummyVecEnv``); the observations passed in (masked, maybe normalised) are ignored.
+    ``noise`` flips a Discrete action to a uniform one with that probability, or adds Gaussian noise to a
+    Box one; ``intended_actions`` holds the last ``predict``'s actions before it.
     """
 
     def __init__(self, env: Any, model: BaseAlgorithm, seed: int | None = None, noise: float = 0.0) -> None:
         self.env, self.model, self.noise = env, model, noise
         self.rng = np.random.default_rng(seed)
+        self.intended_actions: np.ndarray | None = None
 
     def _envs(self) -> list[gym.Env]:
         if isinstance(self.env, VecEnv):
@@ -101,8 +104,10 @@ class TwinExpert:
         envs = self._envs()
         full = np.stack([_full_observation(e) for e in envs])
         actions, _ = self.model.predict(full, deterministic=deterministic)
+        space = self.model.action_space
+        intended = np.clip(actions, space.low, space.high) if isinstance(space, gym.spaces.Box) else actions
+        self.intended_actions = intended if isinstance(self.env, VecEnv) else intended[0]
         if self.noise > 0:
-            space = self.model.action_space
             if isinstance(space, gym.spaces.Discrete):
                 flip = self.rng.random(len(actions)) < self.noise
                 actions = np.where(flip, self.rng.integers(space.n, size=len(actions)), actions)
