@@ -71,6 +71,7 @@ from sb3_rirl.common.host import HostAlgorithm
 from sb3_rirl.common.seeding import derive_seed, global_rng_preserved
 from sb3_rirl.common.utils import Observations, map_obs, masked_mean, number_in, positive_int
 from sb3_rirl.demos import Demonstrations, describe_space, record
+from sb3_rirl.demos.record import STORE_ACTIONS
 from sb3_rirl.demos.stacking import frame_stacked
 from sb3_rirl.demos.windows import Windows, sample_windows
 from sb3_rirl.networks.discriminator import (
@@ -502,6 +503,8 @@ class AdversarialMixin(HostAlgorithm):
     :param demo_noise: standard deviation of the Gaussian action noise of the expert that records them (added to
         the expert's action, executed and stored; the registered store experts still finish with it, so the
         demonstrations show collisions and the expert's answers to them; ``docs/expert.md``)
+    :param demo_store_action: with ``demo_noise``: ``"executed"`` stores the noisy action the env executed,
+        ``"intended"`` the expert's own before the noise (DART-style labels; ``sb3_rirl.demos.record``)
     :param discriminator_kwargs: see :class:`DiscriminatorConfig`
     :param discriminator_class: D's network: ``None`` (the algorithm's own: an LSTM D for RIRL, an MLP D for
         IADRL and GAIL), ``"lstm"``, ``"mlp"`` or a :class:`~sb3_rirl.networks.discriminator.Discriminator` subclass
@@ -526,6 +529,7 @@ class AdversarialMixin(HostAlgorithm):
         n_demo_episodes: int = 50,
         demo_expert: str = "scripted",
         demo_noise: float = 0.0,
+        demo_store_action: str = "executed",
         discriminator_kwargs: dict[str, Any] | None = None,
         discriminator_class: type[Discriminator] | str | None = None,
         _init_setup_model: bool = True,
@@ -548,6 +552,7 @@ class AdversarialMixin(HostAlgorithm):
         self.n_demo_episodes = n_demo_episodes
         self.demo_expert = demo_expert
         self.demo_noise = demo_noise
+        self.demo_store_action = demo_store_action
         self.discriminator_kwargs = discriminator_kwargs
         self.discriminator_class = resolve_discriminator_class(
             discriminator_class, type(self).discriminator_class
@@ -626,6 +631,10 @@ class AdversarialMixin(HostAlgorithm):
                 "demo_noise is the noise of the expert that records the demonstrations (demonstrations=None); "
                 "these demonstrations are given: record them with noise instead (sb3_rirl.demos.record(..., noise=)), "
                 "or pass demo_noise=0 with them (also at load, for a model recorded with noise)"
+            )
+        if self.demo_store_action not in STORE_ACTIONS:
+            raise ValueError(
+                f"demo_store_action must be one of {STORE_ACTIONS}, got {self.demo_store_action!r}"
             )
         check_discriminator_spaces(self.observation_space, self.action_space)
 
@@ -769,6 +778,7 @@ class AdversarialMixin(HostAlgorithm):
                     n_episodes=int(self.n_demo_episodes),
                     seed=self._derived_seed(3),
                     noise=float(self.demo_noise),
+                    store_action=self.demo_store_action,
                 )
             finally:
                 demo_env.close()

@@ -64,3 +64,34 @@ def test_yaml_demonstrations_noise():
         zoo.translate_adversarial("rirl", {"demonstrations": {"noise": 0.3}, "demo_noise": 0.2})
     with pytest.raises(ValueError, match="takes no other keys"):
         zoo.translate_adversarial("rirl", {"demonstrations": {"path": "d.npz", "noise": 0.3}})
+
+
+def test_an_algorithm_records_intended_actions():
+    model = _rirl(demonstrations=None, n_demo_episodes=1, demo_noise=0.5, demo_store_action="intended")
+    model.learn(16)
+    recorded = model.expert_demonstrations
+    same = demos.record(ENV, n_episodes=1, seed=model._derived_seed(3), noise=0.5, store_action="intended")
+    assert recorded.metadata["store_action"] == "intended"
+    np.testing.assert_array_equal(recorded.actions, same.actions)
+    np.testing.assert_array_equal(recorded.observations, same.observations)
+    executed = demos.record(ENV, n_episodes=1, seed=model._derived_seed(3), noise=0.5)
+    assert not np.array_equal(executed.actions, recorded.actions)
+    with pytest.raises(ValueError, match=r"demo_store_action must be one of \('executed', 'intended'\)"):
+        _rirl(demonstrations=None, demo_store_action="clean")
+
+
+def test_yaml_demonstrations_store_action():
+    out = zoo.translate_adversarial(
+        "rirl", {"demonstrations": {"episodes": 2, "noise": 0.3, "store_action": "intended"}}
+    )
+    assert out == {
+        "demonstrations": None,
+        "n_demo_episodes": 2,
+        "demo_noise": 0.3,
+        "demo_store_action": "intended",
+    }
+    assert "demo_store_action" in zoo.ADVERSARIAL_KEYS
+    with pytest.raises(ValueError, match="store_action once"):
+        zoo.translate_adversarial(
+            "rirl", {"demonstrations": {"store_action": "intended"}, "demo_store_action": "executed"}
+        )

@@ -89,7 +89,7 @@ def _adversarial_keys() -> tuple[str, ...]:
 ADVERSARIAL_KEYS = _adversarial_keys()
 #: ``demonstrations: {expert: NAME, episodes: N, noise: S}``: ``scripted`` / ``registered`` (the env id's default,
 #: privileged expert) or ``explorer`` (the observation-consistent one, passed on as ``demo_expert``); ``noise``: the
-#: expert's action noise (``demo_noise``)
+#: expert's action noise (``demo_noise``); ``store_action``: ``executed`` or ``intended`` (``demo_store_action``)
 REGISTERED_EXPERT_NAMES = ("scripted", "registered", "explorer")
 
 
@@ -108,7 +108,8 @@ def translate_adversarial(algo: str, hyperparams: dict[str, Any]) -> dict[str, A
     ``demonstrations``: a path string is kept (``~`` expanded); ``None`` is kept; a mapping
     ``{expert: scripted, episodes: N}`` becomes ``demonstrations=None, n_demo_episodes=N`` (the algorithm
     records N episodes from the expert registered for the env id at its first ``learn()``; ``noise: S`` becomes
-    ``demo_noise=S``, the recording expert's action noise);
+    ``demo_noise=S``, the recording expert's action noise, and ``store_action: intended`` becomes
+    ``demo_store_action="intended"``, its actions stored before the noise);
     ``{path: P}`` becomes ``demonstrations=P``. Adversarial keys given to a non-adversarial algorithm are an
     error rather than a constructor crash.
     """
@@ -129,11 +130,11 @@ def translate_adversarial(algo: str, hyperparams: dict[str, Any]) -> dict[str, A
         hyperparams["discriminator_kwargs"] = dict(disc or {})
     demos = hyperparams.get("demonstrations")
     if isinstance(demos, dict):
-        unknown = set(demos) - {"expert", "episodes", "noise", "path"}
+        unknown = set(demos) - {"expert", "episodes", "noise", "store_action", "path"}
         if unknown:
             raise ValueError(
                 f"demonstrations: unknown keys {sorted(unknown)} (use a path, {{path: P}} or "
-                "{expert: scripted, episodes: N, noise: S})"
+                "{expert: scripted, episodes: N, noise: S, store_action: executed|intended})"
             )
         if "path" in demos and len(demos) > 1:
             raise ValueError(
@@ -160,12 +161,13 @@ def translate_adversarial(algo: str, hyperparams: dict[str, Any]) -> dict[str, A
                 if not isinstance(episodes, int) or isinstance(episodes, bool) or episodes < 1:
                     raise ValueError(f"demonstrations.episodes must be a positive integer, got {episodes!r}")
                 hyperparams["n_demo_episodes"] = episodes
-            if "noise" in demos:
-                if "demo_noise" in hyperparams:
-                    raise ValueError(
-                        "give the demonstrations' noise once: demonstrations.noise or demo_noise"
-                    )
-                hyperparams["demo_noise"] = demos["noise"]  # validated by the algorithm
+            for key, param in (("noise", "demo_noise"), ("store_action", "demo_store_action")):
+                if key in demos:
+                    if param in hyperparams:
+                        raise ValueError(
+                            f"give the demonstrations' {key} once: demonstrations.{key} or {param}"
+                        )
+                    hyperparams[param] = demos[key]  # validated by the algorithm
     elif isinstance(demos, str):
         hyperparams["demonstrations"] = os.path.expanduser(demos)
     elif demos is not None and not hasattr(demos, "observations"):
