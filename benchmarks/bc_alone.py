@@ -15,6 +15,13 @@ statistics, and the observations are used raw in BC and in the test alike::
     python benchmarks/bc_alone.py --env CartPoleNoVel-v1 --experts scripted --seeds 0 1 2 \\
         --demo-episodes 20 --eval-episodes 50 --out docs/results/bc_alone_cartpole
 
+Or from demonstration files (``--demos LABEL=PATH ...``, e.g. the expert with and without action noise and
+DART-style labels, ``rirl demos --noise S --store-action intended``); the table's first column is then the
+label::
+
+    python benchmarks/bc_alone.py --env RFIDStoreMediumCoverage-v0 --seeds 0 1 2 --eval-episodes 50 \
+        --demos clean=demos_noise0.npz executed=demos_noise0.6.npz intended=demos_noise0.6_intended.npz
+
 Writes ``OUT/bc_alone.csv`` (one row per expert, seed, mode, with the demonstrations' NLL under the cloned
 policy: ``ln(n_actions)`` is chance for a discrete action) and prints a markdown table (mean ± 95 %
 interval over seeds).
@@ -49,6 +56,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default="RFIDStoreSmall-v0")
     parser.add_argument("--experts", nargs="+", default=["scripted", "explorer"])
+    parser.add_argument(
+        "--demos",
+        nargs="+",
+        default=None,
+        metavar="LABEL=PATH",
+        help="clone saved demonstration files instead of recording the experts' (replaces --experts)",
+    )
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--demo-episodes", type=int, default=50)
     parser.add_argument("--eval-episodes", type=int, default=200)
@@ -56,6 +70,13 @@ def main() -> None:
     parser.add_argument("--out", default="runs/bc_alone")
     args = parser.parse_args()
     torch.set_num_threads(1)
+    files: dict[str, str] = {}
+    for item in args.demos or []:
+        label, sep, file = item.partition("=")
+        if not sep or not label or not os.path.isfile(file):
+            parser.error(f"--demos takes LABEL=PATH of an existing file, got {item!r}")
+        files[label] = file
+    sources = list(files) if files else args.experts
 
     from stable_baselines3.common.env_util import make_vec_env
 
@@ -81,7 +102,7 @@ def main() -> None:
     )  # fmt: skip
     policy, hp = train_speed.packaged_hyperparams("rirl", options)
     is_store = args.env.startswith("RFIDStore")
-    for expert in args.experts:
+    for expert in sources:
         for seed in args.seeds:
             if (expert, seed) in done:
                 continue
@@ -90,7 +111,8 @@ def main() -> None:
                 if is_store
                 else make_vec_env(args.env, n_envs=8, seed=seed)
             )
-            model = RIRL(policy, env, seed=seed, demo_expert=expert, bc_warm_start=True, verbose=0, **hp)
+            source = {"demonstrations": files[expert]} if files else {"demo_expert": expert}
+            model = RIRL(policy, env, seed=seed, bc_warm_start=True, verbose=0, **{**hp, **source})
             start = time.time()
             model.learn(0)  # _setup_learn records the demonstrations and runs the warm start; no rollout
             bc_s = time.time() - start
@@ -127,7 +149,7 @@ def main() -> None:
         "| test return | demonstrations' NLL |"
     )
     print("|---|---|---|---|---|---|---|---|---|")
-    for expert in args.experts:
+    for expert in sources:
         for mode in evaluation.MODES:
             mine = [r for r in rows if r["expert"] == expert and r["mode"] == mode]
             if not mine:
