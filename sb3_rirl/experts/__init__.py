@@ -2,7 +2,9 @@
 
 An expert factory takes an environment (a single ``gymnasium.Env`` or an SB3 ``VecEnv``) and returns an
 object with Stable-Baselines3's ``predict(obs, state=None, episode_start=None, deterministic=True)``
-signature, bound to that environment (it may read the environment's privileged state).
+signature, bound to that environment (it may read the environment's privileged state). An expert with action
+noise may also keep its last actions before the noise in ``intended_actions`` (all of ours do), which
+``sb3_rirl.demos.record(..., store_action="intended")`` stores as DART-style labels.
 
 Every env id has at most one expert per name. The default name, ``"scripted"`` (:data:`DEFAULT_EXPERT`),
 is the one every caller gets without asking (``get_expert(env_id)``); the store ids also have
