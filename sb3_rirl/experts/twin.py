@@ -104,10 +104,9 @@ class TwinExpert:
         envs = self._envs()
         full = np.stack([_full_observation(e) for e in envs])
         actions, _ = self.model.predict(full, deterministic=deterministic)
-        space = self.model.action_space
-        intended = np.clip(actions, space.low, space.high) if isinstance(space, gym.spaces.Box) else actions
-        self.intended_actions = intended if isinstance(self.env, VecEnv) else intended[0]
+        self.intended_actions = actions if isinstance(self.env, VecEnv) else actions[0]
         if self.noise > 0:
+            space = self.model.action_space
             if isinstance(space, gym.spaces.Discrete):
                 flip = self.rng.random(len(actions)) < self.noise
                 actions = np.where(flip, self.rng.integers(space.n, size=len(actions)), actions)
