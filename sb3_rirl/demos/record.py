@@ -96,18 +96,18 @@ def _resolve_expert(
     )
 
 
-def _labeller(policy: Any, name: str, intended: bool) -> Callable[[Any], Any]:
-    """What is stored for the action ``policy.predict`` returned: that action, or the expert's own before its
-    noise (its ``intended_actions``, set by every expert of :mod:`sb3_rirl.experts`)."""
-    if not intended:
-        return lambda action: action
+def _intended(policy: Any, name: str, wanted: bool) -> Callable[[], Any] | None:
+    """``None`` (the executed action is stored), or what reads the expert's last action before its noise
+    (its ``intended_actions``, set by every expert of :mod:`sb3_rirl.experts`)."""
+    if not wanted:
+        return None
     if not hasattr(policy, "intended_actions"):
         raise ValueError(
             f"store_action='intended' needs an expert that keeps its actions before the noise in "
             f"intended_actions after predict; {name} does not"
         )
 
-    def intended_action(action: Any) -> Any:
+    def intended_action() -> Any:
         if policy.intended_actions is None:
             raise ValueError(f"{name} set no intended_actions in predict")
         return policy.intended_actions
@@ -225,7 +225,7 @@ def _record_single(
     deterministic: bool,
     store: Callable[[Any], Any],
     bar: Any,
-    label: Callable[[Any], Any],
+    intended: Callable[[], Any] | None,
 ) -> _Episodes:
     eps = _Episodes()
     for i in range(n_episodes):
@@ -236,8 +236,8 @@ def _record_single(
             action, state = policy.predict(
                 obs, state=state, episode_start=np.array([start]), deterministic=deterministic
             )
-            stored = _env_action(label(action), env.action_space, None)
             action = _env_action(action, env.action_space, None)
+            stored = action if intended is None else _env_action(intended(), env.action_space, None)
             start = False
             ep_obs.append(store(obs))
             ep_act.append(stored)
@@ -258,7 +258,7 @@ def _record_vec(
     deterministic: bool,
     store: Callable[[Any], Any],
     bar: Any,
-    label: Callable[[Any], Any],
+    intended: Callable[[], Any] | None,
 ) -> _Episodes:
     """Sub-env j contributes its first ``quota[j]`` episodes (fixed quotas: no bias towards short episodes)."""
     n = venv.num_envs
@@ -271,8 +271,8 @@ def _record_vec(
     state, starts = None, np.ones(n, dtype=bool)
     while any(d < q for d, q in zip(done, quota, strict=True)):
         actions, state = policy.predict(obs, state=state, episode_start=starts, deterministic=deterministic)
-        stored = _env_action(label(actions), venv.action_space, n)
         actions = _env_action(actions, venv.action_space, n)
+        stored = actions if intended is None else _env_action(intended(), venv.action_space, n)
         for j in range(n):
             if done[j] < quota[j]:
                 bufs[j][0].append(store(_index_obs(obs, j)))
@@ -405,7 +405,7 @@ def record(
     try:
         recording_id = _env_id(env)
         policy, default_name = _resolve_expert(expert, env, recording_id, seed, noise)
-        label = _labeller(policy, default_name, store_action == "intended" and bool(noise))
+        intended = _intended(policy, default_name, store_action == "intended" and bool(noise))
 
         def transform_only(obs: Any) -> Any:
             return _stored_obs(obs, obs_transform, None)
@@ -439,10 +439,12 @@ def record(
         }
         with tqdm(total=int(n_episodes), disable=not progress, desc="recording", unit="ep") as bar:
             if isinstance(env, VecEnv):
-                eps = _record_vec(env, policy, int(n_episodes), int(seed), deterministic, store, bar, label)
+                eps = _record_vec(
+                    env, policy, int(n_episodes), int(seed), deterministic, store, bar, intended
+                )
             else:
                 eps = _record_single(
-                    env, policy, int(n_episodes), int(seed), deterministic, store, bar, label
+                    env, policy, int(n_episodes), int(seed), deterministic, store, bar, intended
                 )
         return eps.build(metadata)
     finally:

@@ -19,6 +19,16 @@ class Controller(Protocol):
     def reset(self) -> None: ...
 
 
+def with_noise(actions: np.ndarray, noise: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """``(intended, executed)``: the float32 actions clipped to [-1, 1], before and after Gaussian noise of
+    std ``noise`` (none drawn at 0)."""
+    actions = actions.astype(np.float32)
+    intended = np.clip(actions, -1.0, 1.0)
+    if noise > 0:
+        actions = actions + rng.normal(0.0, noise, size=actions.shape).astype(np.float32)
+    return intended, np.clip(actions, -1.0, 1.0)
+
+
 class ScriptedExpert:
     """SB3-style ``predict`` over one controller per (sub-)env, reading privileged state.
 
@@ -79,12 +89,8 @@ class ScriptedExpert:
                     controller.reset()
         privileged = self._privileged()
         actions = np.stack([c.act(p) for c, p in zip(self.controllers, privileged, strict=True)])
-        actions = actions.astype(np.float32)
-        intended = np.clip(actions, -1.0, 1.0)
+        intended, actions = with_noise(actions, self.noise, self.rng)
         self.intended_actions = intended if batched else intended[0]
-        if self.noise > 0:
-            actions = actions + self.rng.normal(0.0, self.noise, size=actions.shape).astype(np.float32)
-        actions = np.clip(actions, -1.0, 1.0)
         return (actions if batched else actions[0]), state
 
     def _is_batched(self, observation: np.ndarray | dict[str, np.ndarray]) -> bool:

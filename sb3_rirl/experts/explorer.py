@@ -58,6 +58,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_rirl.envs.config import StoreConfig, get_config
 from sb3_rirl.envs.world import LIDAR_CLASSES, N_LIDAR_CLASSES, ObservationLayout
+from sb3_rirl.experts.base import with_noise
 from sb3_rirl.experts.planning import (
     Grid,
     backoff_step,
@@ -1085,11 +1086,8 @@ class ExplorerExpert:
             if starts[i] or _looks_like_a_new_episode(controller, row):
                 controller.reset()
             actions[i] = controller.step(row)
-        intended = np.clip(actions, -1.0, 1.0)
+        intended, actions = with_noise(actions, self.noise, self.rng)
         self.intended_actions = intended if batched else intended[0]
-        if self.noise > 0:
-            actions = actions + self.rng.normal(0.0, self.noise, size=actions.shape).astype(np.float32)
-        actions = np.clip(actions, -1.0, 1.0)
         for controller, action in zip(self.controllers, actions, strict=True):
             controller.last_action = action.astype(np.float64)  # what the env will execute
         return (actions if batched else actions[0]), state
